@@ -1,0 +1,139 @@
+"""Encoders and how to load one from a spec string.
+
+Specs understood by :func:`load_encoder` (the ``--encoder`` flag of the CLI):
+
+- ``RUN`` — a pretraining run folder (``encoder.safetensors`` + ``encoder.json``) written by ``dynamo pretrain``
+- ``random`` or ``random:SEED`` — ResNet18 at torchvision's random init (seed 0 by default)
+- ``imagenet:PATH`` — ResNet18 with ImageNet weights from a local torchvision state dict (.pth or .safetensors)
+- further ``NAME:PATH`` loaders registered in :data:`PRETRAINED_LOADERS` (R3M, VC-1, MVP: dynamo.encoders.pretrained)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Callable
+
+import torch
+import torch.nn as nn
+
+from dynamo import DynamoError
+from dynamo.encoders.resnet import ResNet18Encoder, SmallCNNEncoder, build_encoder  # noqa: F401
+
+ENCODER_WEIGHTS = "encoder.safetensors"
+ENCODER_CONFIG = "encoder.json"
+
+# name -> fn(path) -> nn.Module ; filled by dynamo.encoders.pretrained (imported lazily)
+PRETRAINED_LOADERS: dict[str, Callable[[str], nn.Module]] = {}
+
+
+def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
+    """A state dict from .safetensors, or from a torch file loaded with weights_only=True (nothing pickled runs)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DynamoError(f"{path}: weights file not found")
+    try:
+        if path.suffix == ".safetensors":
+            from safetensors.torch import load_file
+
+            return load_file(str(path))
+        sd = torch.load(str(path), map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise DynamoError(f"{path}: cannot read weights ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
+    for key in ("state_dict", "model", "r3m"):  # common wrappers of published checkpoints
+        if isinstance(sd, dict) and key in sd and isinstance(sd[key], dict):
+            sd = sd[key]
+    if not isinstance(sd, dict):
+        raise DynamoError(f"{path}: expected a state dict, found {type(sd).__name__}")
+    return sd
+
+
+def load_resnet18_torchvision(path: str | Path) -> ResNet18Encoder:
+    """ImageNet ResNet18 from torchvision's state-dict layout (conv1.weight, layer1.0..., fc.* ignored)."""
+    sd = read_state_dict(path)
+    sd = {k[len("module."):] if k.startswith("module.") else k: v for k, v in sd.items()}
+    sd = {k: v for k, v in sd.items() if not k.startswith("fc.")}
+    enc = ResNet18Encoder()
+    missing, unexpected = enc.net.load_state_dict(sd, strict=False)
+    if missing or unexpected:
+        raise DynamoError(
+            f"{path}: not a torchvision ResNet18 state dict (missing {missing[:3]}..., unexpected {unexpected[:3]}...)"
+        )
+    return enc
+
+
+def save_encoder(encoder: nn.Module, run_dir: str | Path, config: dict) -> None:
+    """Write encoder.safetensors + encoder.json atomically into run_dir."""
+    from safetensors.torch import save_file
+
+    from dynamo.utils import atomic_path
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    sd = {k: v.detach().cpu().contiguous() for k, v in encoder.state_dict().items()}
+    with atomic_path(run_dir / ENCODER_WEIGHTS) as tmp:
+        save_file(sd, str(tmp))
+    with atomic_path(run_dir / ENCODER_CONFIG) as tmp:
+        Path(tmp).write_text(json.dumps(config, indent=2))
+
+
+def load_encoder(spec: str, device: str | torch.device = "cpu") -> nn.Module:
+    """Encoder from a spec (see module doc), in eval mode, with ``.spec`` and ``.weights_hash`` attributes."""
+    spec = str(spec)
+    p = Path(spec)
+    if p.is_dir():
+        cfg_path, w_path = p / ENCODER_CONFIG, p / ENCODER_WEIGHTS
+        if not cfg_path.is_file() or not w_path.is_file():
+            raise DynamoError(f"{p}: not a pretraining run (needs {ENCODER_WEIGHTS} and {ENCODER_CONFIG})")
+        try:
+            cfg = json.loads(cfg_path.read_text())
+        except json.JSONDecodeError as e:
+            raise DynamoError(f"{cfg_path}: corrupt JSON ({e})") from None
+        enc = _build_from_config(cfg)
+        sd = read_state_dict(w_path)
+        try:
+            enc.load_state_dict(sd)
+        except RuntimeError as e:
+            raise DynamoError(f"{w_path}: weights do not fit the encoder in {cfg_path.name} ({str(e).splitlines()[0]})") from None
+        digest = _file_hash(w_path)
+    elif spec == "random" or spec.startswith("random:"):
+        seed = int(spec.split(":", 1)[1]) if ":" in spec else 0
+        torch.manual_seed(seed)
+        enc = ResNet18Encoder()
+        digest = f"random-resnet18-{seed}"
+    elif ":" in spec:
+        name, path = spec.split(":", 1)
+        if name == "imagenet":
+            enc = load_resnet18_torchvision(path)
+        else:
+            if not PRETRAINED_LOADERS:
+                try:
+                    import dynamo.encoders.pretrained  # noqa: F401  (registers r3m, vc1, mvp)
+                except ImportError:
+                    pass
+            if name not in PRETRAINED_LOADERS:
+                raise DynamoError(f"unknown encoder {name!r} in {spec!r}; known: imagenet, random, {', '.join(PRETRAINED_LOADERS) or '(none)'}")
+            enc = PRETRAINED_LOADERS[name](path)
+        digest = f"{name}-{_file_hash(path)}"
+    else:
+        raise DynamoError(f"{spec}: no such run folder (or use random, imagenet:PATH)")
+    enc.spec = spec
+    enc.weights_hash = digest
+    return enc.to(device).eval()
+
+
+def _build_from_config(cfg: dict) -> nn.Module:
+    arch = cfg.get("arch", "resnet18")
+    kwargs = cfg.get("arch_kwargs", {})
+    if arch == "multiview":  # not used yet: views share one encoder
+        arch = cfg["inner_arch"]
+    return build_encoder(arch, **kwargs)
+
+
+def _file_hash(path, n=16) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:n]

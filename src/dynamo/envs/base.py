@@ -1,0 +1,69 @@
+"""Environments behind gymnasium's API, their scripted experts, and a registry by name.
+
+Contract (every env in dynamo.envs):
+- ``make_env(name, image_size=..., seed=...)`` returns a ``gymnasium.Env`` whose observation is a dict
+  ``{"pixels": (V, H, W, 3) uint8, "state": (ds,) float32}``; ``step(action)`` returns gymnasium's 5-tuple
+  and ``info`` carries the benchmark's per-step quantities (e.g. ``coverage`` for Push-T).
+- ``make_expert(name, env)`` returns an object with ``reset()`` and ``act(obs) -> action`` (it may read the
+  env's internal state: it is a scripted oracle, not a learned policy).
+- ``episode_metrics(name, infos)`` turns the list of per-step ``info`` dicts of one episode into the
+  benchmark's per-episode numbers (e.g. ``final_coverage``), and ``aggregate_metrics(name, per_episode)``
+  into the reported means.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Callable
+
+from dynamo import DynamoError
+
+
+@dataclass
+class EnvSpec:
+    name: str
+    module: str                 # module that defines make_env / make_expert / episode_metrics / aggregate_metrics
+    description: str = ""
+    max_steps: int = 300
+    n_views: int = 1
+
+
+REGISTRY: dict[str, EnvSpec] = {
+    "toy": EnvSpec("toy", "dynamo.envs.toy", "procedural world: a small pushed block and a large distractor arm", 80, 1),
+    "pusht": EnvSpec("pusht", "dynamo.envs.pusht", "Push-T (gym-pusht), coverage of the goal area", 300, 1),
+    "blockpush": EnvSpec("blockpush", "dynamo.envs.blockpush", "two blocks, two targets, two views (pybullet)", 350, 2),
+}
+
+
+def get_spec(name: str) -> EnvSpec:
+    if name not in REGISTRY:
+        raise DynamoError(f"unknown environment {name!r}; known: {', '.join(sorted(REGISTRY))}")
+    return REGISTRY[name]
+
+
+def env_module(name: str):
+    spec = get_spec(name)
+    try:
+        return importlib.import_module(spec.module)
+    except ImportError as e:
+        raise DynamoError(f"environment {name!r} needs extra packages ({e}); try: pip install 'dynamo[{name}]'") from None
+
+
+def make_env(name: str, **kwargs):
+    return env_module(name).make_env(**kwargs)
+
+
+def make_expert(name: str, env):
+    return env_module(name).make_expert(env)
+
+
+def episode_metrics(name: str, infos: list[dict]) -> dict:
+    return env_module(name).episode_metrics(infos)
+
+
+def aggregate_metrics(name: str, per_episode: list[dict]) -> dict:
+    return env_module(name).aggregate_metrics(per_episode)
+
+
+Factory = Callable[..., object]
