@@ -1,0 +1,144 @@
+"""Pretraining configuration and the paper's presets (appendix B.1, Tables 7-10), selected by name.
+
+A preset is a dict of overrides on :class:`PretrainConfig`; any field can be overridden again from the
+command line (``dynamo pretrain --preset pusht --set z_dim=16 --set lr=3e-4``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+from dynamo import DynamoError
+
+
+@dataclass
+class PretrainConfig:
+    # --- what is trained
+    method: str = "dynamo"            # dynamo | byol | byol_t | moco | tcn_sv | tcn_mv | mae | rpt | inverse_gt | dynamo_gt
+    preset: str = "pusht"
+    arch: str = "resnet18"            # encoder f: resnet18 | small_cnn | vit_* (MAE)
+    arch_kwargs: dict = field(default_factory=dict)
+    init: str = "random"              # random | imagenet:PATH (fine-tuning, Table 4)
+
+    # --- DynaMo (section 3.1, Table 7)
+    obs_context: int = 5              # h: frames per window
+    target: str = "simsiam"           # simsiam (stop-gradient) | ema (momentum target encoder)
+    ema_beta: float = 0.99            # beta_0 of the MoCo-v3 cosine schedule (rises to 1)
+    fd_dropout: float = 0.0           # forward-dynamics dropout
+    z_dim: int = 8                    # transition latent dim m << d
+    n_layer: int = 6                  # inverse and forward dynamics transformers (nanoGPT)
+    n_head: int = 6
+    n_embd: int = 120
+    cov_coef: float = 0.04            # lambda
+    cov_norm: str = "paper"           # paper: (1/d) sum_{i!=j} C_ij^2 | offdiag_mean: mean over off-diagonal entries (public code)
+
+    # --- ablations (Table 5)
+    no_forward: bool = False          # predict s*_{t} from z_{t} only (same-step target)
+    no_inverse: bool = False          # forward dynamics sees s only, no transition latent
+    no_bottleneck: bool = False       # dim z := dim s
+    no_stopgrad: bool = False         # target s*_t := s_t with gradient (collapses)
+    # short context = obs_context 2; no cov. reg. = cov_coef 0
+
+    # --- optimisation (Tables 8, 10)
+    optimizer: str = "adamw"
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    betas: tuple = (0.9, 0.999)
+    grad_clip: float = 0.1
+    batch_size: int = 64
+    epochs: float = 40
+    steps: int | None = None          # if set, overrides epochs
+    warmup_epochs: float = 5
+    schedule: str = "cosine"          # cosine (with warmup) | constant
+
+    # --- run mechanics
+    seed: int = 0
+    val_fraction: float = 0.1         # held-out episodes (never trained on; probes use them)
+    bf16: str = "auto"                # auto | on | off
+    channels_last: bool = False
+    ckpt_every: int = 500             # steps
+    log_every: int = 10
+    num_workers: int = 0              # loader processes
+    collapse_std: float = 1e-3        # warn when mean per-dim embedding std falls below this
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["betas"] = list(self.betas)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PretrainConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise DynamoError(f"unknown config fields: {sorted(unknown)}")
+        d = dict(d)
+        if "betas" in d:
+            d["betas"] = tuple(d["betas"])
+        return cls(**d)
+
+
+_SIMSIAM = dict(target="simsiam")
+_EMA = dict(target="ema", ema_beta=0.99)
+_T_6 = dict(n_layer=6, n_head=6, n_embd=120)
+_T_4 = dict(n_layer=4, n_head=4, n_embd=72)
+
+# Table 7 + Table 8 (random init). LIBERO uses a constant LR schedule; the others cosine with 5 warmup epochs.
+PRESETS: dict[str, dict] = {
+    "kitchen": dict(obs_context=2, **_SIMSIAM, fd_dropout=0.0, z_dim=64, **_T_6),
+    "blockpush": dict(obs_context=5, **_EMA, fd_dropout=0.3, z_dim=16, **_T_4),
+    "pusht": dict(obs_context=5, **_SIMSIAM, fd_dropout=0.0, z_dim=8, **_T_6),
+    "libero": dict(obs_context=5, **_SIMSIAM, fd_dropout=0.0, z_dim=32, schedule="constant", **_T_6),
+    "xarm_kitchen": dict(obs_context=5, **_EMA, fd_dropout=0.0, z_dim=64, **_T_6),
+}
+# Table 9 + Table 10 (fine-tuning from ImageNet): lr 1e-5, no forward-dynamics dropout, cosine for all.
+_FT = dict(lr=1e-5, fd_dropout=0.0, schedule="cosine")
+PRESETS.update({
+    "kitchen_ft": dict(PRESETS["kitchen"], **_FT),
+    "blockpush_ft": dict(PRESETS["blockpush"], **_FT),
+    "pusht_ft": dict(PRESETS["pusht"], **_FT),
+    "libero_ft": dict(PRESETS["libero"], **dict(_FT, target="ema", ema_beta=0.99)),
+    "allegro_ft": dict(obs_context=5, **_SIMSIAM, z_dim=32, **_T_6, **_FT),
+})
+# CPU-sized preset for the embedded toy world (see README, "What it takes on a CPU").
+PRESETS["toy"] = dict(PRESETS["pusht"])
+
+ABLATIONS: dict[str, dict] = {
+    "full": {},
+    "no_forward": dict(no_forward=True),
+    "no_inverse": dict(no_inverse=True),
+    "no_bottleneck": dict(no_bottleneck=True),
+    "no_cov": dict(cov_coef=0.0),
+    "no_stopgrad": dict(no_stopgrad=True, target="simsiam"),
+    "short_context": dict(obs_context=2),
+}
+
+
+def parse_value(text: str):
+    """A --set value: JSON when it parses (numbers, true/false, lists), else the raw string."""
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low in ("none", "null"):
+        return None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def make_config(preset: str = "pusht", overrides: dict | None = None, ablation: str | None = None) -> PretrainConfig:
+    if preset not in PRESETS:
+        raise DynamoError(f"unknown preset {preset!r}; known: {', '.join(sorted(PRESETS))}")
+    d = dict(PRESETS[preset], preset=preset)
+    if ablation:
+        if ablation not in ABLATIONS:
+            raise DynamoError(f"unknown ablation {ablation!r}; known: {', '.join(ABLATIONS)}")
+        d.update(ABLATIONS[ablation])
+    d.update(overrides or {})
+    cfg = PretrainConfig.from_dict(d)
+    if cfg.obs_context < 2 and cfg.method.startswith("dynamo"):
+        raise DynamoError("obs_context must be >= 2: the dynamics objective needs at least two frames")
+    return cfg

@@ -1,0 +1,219 @@
+"""The embedded toy world: what matters for control is small, what is visually dominant is not.
+
+A point agent (blue disc) pushes a small block (red, ~4 px at 64 px) toward a target (green outline). A large
+arm-like bar (grey, most of the image) swings about a pivot with its own random dynamics, independent of the
+actions, and the background stripes drift. Frames are rendered with anti-aliased edges in numpy: fast on a CPU.
+
+Coordinates are in [0, 1]^2; actions are agent displacements (dx, dy), clipped to ``MAX_STEP`` per step.
+Physics: agent and block are discs for contact; after the agent moves, an overlapping block is pushed out
+along the line of centres (so off-centre pushes move it sideways).
+
+State (float32, 8): agent x, y, block x, y, target x, y, cos and sin of the arm angle. Success: block within
+``SUCCESS_RADIUS`` of the target.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    import gymnasium as gym
+    from gymnasium import spaces
+except ImportError:  # gymnasium is optional for the toy world: a minimal stand-in
+    gym = None
+
+MAX_STEP = 0.03
+R_AGENT = 0.035
+R_BLOCK = 0.035          # contact radius; rendered as a square of side 2 * R_BLOCK * 0.9
+SUCCESS_RADIUS = 0.05
+MAX_STEPS = 80
+STATE_NAMES = ["agent_x", "agent_y", "block_x", "block_y", "target_x", "target_y", "arm_cos", "arm_sin"]
+
+_COL_BG1, _COL_BG2 = np.array([30, 30, 38.0]), np.array([44, 44, 56.0])
+_COL_ARM = np.array([200, 200, 190.0])
+_COL_AGENT = np.array([60, 120, 255.0])
+_COL_BLOCK = np.array([240, 40, 40.0])
+_COL_TARGET = np.array([40, 220, 80.0])
+
+
+class ToyPushEnv(gym.Env if gym is not None else object):
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, image_size: int = 64, max_steps: int = MAX_STEPS, seed: int | None = None):
+        self.image_size = int(image_size)
+        self.max_steps = max_steps
+        if gym is not None:
+            self.action_space = spaces.Box(-MAX_STEP, MAX_STEP, shape=(2,), dtype=np.float32)
+            self.observation_space = spaces.Dict({
+                "pixels": spaces.Box(0, 255, shape=(1, self.image_size, self.image_size, 3), dtype=np.uint8),
+                "state": spaces.Box(-1.0, 2.0, shape=(8,), dtype=np.float32),
+            })
+        s = self.image_size
+        yy, xx = np.mgrid[0:s, 0:s]
+        self._px = (xx + 0.5) / s            # pixel centres in world units
+        self._py = (yy + 0.5) / s
+        self._rng = np.random.default_rng(seed)
+        self.t = 0
+
+    # ---- dynamics ---------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options=None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        r = self._rng
+        while True:
+            self.agent = r.uniform(0.1, 0.9, 2)
+            self.block = r.uniform(0.25, 0.75, 2)
+            self.target = r.uniform(0.15, 0.85, 2)
+            if (np.linalg.norm(self.block - self.target) > 0.25 and np.linalg.norm(self.agent - self.block) > 0.15):
+                break
+        bottom = bool(r.integers(2))
+        self.pivot = np.array([r.uniform(0.3, 0.7), 1.05 if bottom else -0.05])
+        self.arm_base = -np.pi / 2 if bottom else np.pi / 2   # pointing into the image
+        self.arm_delta = r.uniform(-1.0, 1.0)                 # swing angle about arm_base, kept in [-1.2, 1.2]
+        self.arm_omega = r.normal(0, 0.08)
+        self.stripe_phase = r.uniform(0, 1)
+        self.stripe_speed = r.uniform(-0.02, 0.02)
+        self.t = 0
+        return self._obs(), self._info()
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -MAX_STEP, MAX_STEP)
+        self.agent = np.clip(self.agent + a, R_AGENT, 1 - R_AGENT)
+        d = self.block - self.agent
+        dist = np.linalg.norm(d)
+        if dist < R_AGENT + R_BLOCK:
+            n = d / max(dist, 1e-9)
+            self.block = np.clip(self.agent + n * (R_AGENT + R_BLOCK), R_BLOCK, 1 - R_BLOCK)
+        # the distractor: an arm swinging with its own momentum, independent of the action
+        self.arm_omega = 0.92 * self.arm_omega + self._rng.normal(0, 0.03)
+        self.arm_delta += self.arm_omega
+        if abs(self.arm_delta) > 1.2:                          # bounce off the ends of the swing
+            self.arm_delta = np.sign(self.arm_delta) * 2.4 - self.arm_delta
+            self.arm_omega = -self.arm_omega
+        self.stripe_phase = (self.stripe_phase + self.stripe_speed) % 1.0
+        self.t += 1
+        info = self._info()
+        terminated = bool(info["success"])
+        truncated = self.t >= self.max_steps
+        return self._obs(), float(-info["distance"]), terminated, truncated, info
+
+    @property
+    def arm_angle(self) -> float:
+        return self.arm_base + self.arm_delta
+
+    def state(self) -> np.ndarray:
+        return np.array([*self.agent, *self.block, *self.target, np.cos(self.arm_angle), np.sin(self.arm_angle)],
+                        dtype=np.float32)
+
+    def _info(self) -> dict:
+        dist = float(np.linalg.norm(self.block - self.target))
+        return {"distance": dist, "success": dist < SUCCESS_RADIUS}
+
+    def _obs(self) -> dict:
+        return {"pixels": self.render()[None], "state": self.state()}
+
+    # ---- rendering --------------------------------------------------------------------------------
+    def _cover(self, sdf: np.ndarray) -> np.ndarray:
+        """Anti-aliased coverage from a signed distance (world units, negative inside)."""
+        return np.clip(0.5 - sdf * self.image_size, 0.0, 1.0)[..., None]
+
+    def render(self) -> np.ndarray:
+        px, py = self._px, self._py
+        stripes = (np.sin(2 * np.pi * (4 * (px + py) + self.stripe_phase * 4)) > 0)[..., None]
+        img = np.where(stripes, _COL_BG1, _COL_BG2)
+        # arm: a thick segment from the pivot, 0.8 long, 0.11 thick, with a wide "hand"
+        u = np.array([np.cos(self.arm_angle), np.sin(self.arm_angle)])
+        tip = self.pivot + 0.8 * u
+        ab = tip - self.pivot
+        t = np.clip(((px - self.pivot[0]) * ab[0] + (py - self.pivot[1]) * ab[1]) / (ab @ ab), 0, 1)
+        dseg = np.hypot(px - (self.pivot[0] + t * ab[0]), py - (self.pivot[1] + t * ab[1])) - 0.055
+        dhand = np.hypot(px - tip[0], py - tip[1]) - 0.09
+        img = img + (_COL_ARM - img) * self._cover(np.minimum(dseg, dhand))
+        # target: outline square
+        half = 0.05
+        dbox = np.maximum(np.abs(px - self.target[0]), np.abs(py - self.target[1])) - half
+        img = img + (_COL_TARGET - img) * self._cover(np.abs(dbox) - 0.008)
+        # block: small square
+        hb = R_BLOCK * 0.9
+        dblk = np.maximum(np.abs(px - self.block[0]), np.abs(py - self.block[1])) - hb
+        img = img + (_COL_BLOCK - img) * self._cover(dblk)
+        # agent: disc
+        dag = np.hypot(px - self.agent[0], py - self.agent[1]) - R_AGENT
+        img = img + (_COL_AGENT - img) * self._cover(dag)
+        return np.clip(img, 0, 255).astype(np.uint8)
+
+
+class ToyExpert:
+    """Scripted pusher: get behind the block (going around it), then push it through its centre to the target."""
+
+    def __init__(self, env: ToyPushEnv, seed: int = 0, noise: float = 0.004):
+        self.env, self.noise = env, noise
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self):
+        pass
+
+    def act(self, obs=None) -> np.ndarray:
+        e = self.env
+        to_t = e.target - e.block
+        dist_t = np.linalg.norm(to_t)
+        u = to_t / max(dist_t, 1e-9)
+        behind = e.block - u * (R_AGENT + R_BLOCK + 0.02)
+        rel = e.agent - e.block
+        along = rel @ u                                   # < 0: the agent is behind the block
+        lateral = rel - along * u
+        aligned = along < -(R_AGENT + R_BLOCK) * 0.6 and np.linalg.norm(lateral) < 0.012
+        if aligned:
+            goal = e.block + u * min(dist_t, 0.06)         # push through the centre
+        elif along > -(R_AGENT + R_BLOCK) * 0.5 and np.linalg.norm(rel) < R_AGENT + R_BLOCK + 0.05:
+            # in front of or beside the block: go around it, sideways first
+            side = lateral / max(np.linalg.norm(lateral), 1e-9) if np.linalg.norm(lateral) > 1e-6 else np.array([-u[1], u[0]])
+            goal = e.block + side * (R_AGENT + R_BLOCK + 0.05) - u * 0.03
+        else:
+            goal = behind
+        a = goal - e.agent
+        n = np.linalg.norm(a)
+        if n > MAX_STEP:
+            a = a / n * MAX_STEP
+        a = a + self.rng.normal(0, self.noise, 2)
+        return np.clip(a, -MAX_STEP, MAX_STEP).astype(np.float32)
+
+
+# ---- env-module contract (dynamo.envs.base) -------------------------------------------------------------
+def make_env(image_size: int = 64, seed: int | None = None, **kw) -> ToyPushEnv:
+    return ToyPushEnv(image_size=image_size, seed=seed, **kw)
+
+
+def make_expert(env: ToyPushEnv) -> ToyExpert:
+    return ToyExpert(env)
+
+
+def expert_episode(seed: int, image_size: int = 64) -> dict:
+    """One scripted demonstration: frames (T,1,S,S,3), state (T,8), action (T,2); obs_t is what a_t saw."""
+    env = ToyPushEnv(image_size=image_size)
+    obs, info = env.reset(seed=seed)
+    expert = ToyExpert(env, seed=seed + 1)
+    frames, states, actions, infos = [], [], [], [info]
+    for _ in range(env.max_steps):
+        a = expert.act(obs)
+        frames.append(obs["pixels"])
+        states.append(obs["state"])
+        actions.append(a)
+        obs, _, term, trunc, info = env.step(a)
+        infos.append(info)
+        if term or trunc:
+            break
+    m = episode_metrics(infos)
+    return {"frames": np.stack(frames), "state": np.stack(states), "action": np.stack(actions),
+            "success": m["success"], "metrics": m}
+
+
+def episode_metrics(infos: list[dict]) -> dict:
+    return {"final_distance": float(infos[-1]["distance"]), "success": bool(infos[-1]["success"]),
+            "steps": len(infos) - 1}
+
+
+def aggregate_metrics(per_episode: list[dict]) -> dict:
+    return {"success_rate": float(np.mean([m["success"] for m in per_episode])),
+            "final_distance_mean": float(np.mean([m["final_distance"] for m in per_episode])),
+            "episodes": len(per_episode)}

@@ -1,0 +1,308 @@
+"""The one trainer: every objective (DynaMo and the baselines) is trained by this loop.
+
+    for step in range(start, total):
+        batch = windows.load(windows.batch(step))         # deterministic in (seed, step)
+        lr = schedule(step)                                # warmup + cosine, or constant
+        with autocast(bf16): out = objective(batch)        # dict of scalar losses, out["loss"] minimised
+        out["loss"].backward(); clip_grad_norm_(grad_clip); optimizer.step()
+        objective.on_step(step + 1, total)                 # EMA targets
+        log / collapse guard / checkpoint every N steps
+
+Run folder layout::
+
+    RUN/config.json              PretrainConfig + data path + image size
+    RUN/ckpt/step-000500/        model.safetensors, optim.safetensors, state.json  (written to a .tmp folder,
+    RUN/ckpt/LATEST              then renamed; LATEST names the newest whole checkpoint)
+    RUN/encoder.safetensors      the representation (frozen encoder for policies), + encoder.json
+    RUN/tb/                      TensorBoard scalars: each loss term, lr, embed_std, frames/s
+    RUN/log.jsonl                the same scalars as JSON lines
+
+``resume=True`` continues from ``ckpt/LATEST`` exactly: model, optimiser and RNG states are restored and the
+batches are a function of the step, so on CPU a resumed run's final weights equal an uninterrupted run's.
+Under ``torchrun`` (WORLD_SIZE > 1) the objective is wrapped in DistributedDataParallel (gloo on CPU, nccl on
+GPU, SyncBatchNorm for the ResNet on GPU); each rank takes its slice of the same global batch.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+from dynamo import DynamoError
+from dynamo.config import PretrainConfig
+from dynamo.data.store import EpisodeStore
+from dynamo.data.windows import WindowBatches, split_episodes
+from dynamo.utils import bf16_supported, write_json
+
+
+def lr_factor(step: int, total: int, warmup: int, schedule: str) -> float:
+    if schedule == "constant":
+        return 1.0
+    if warmup > 0 and step < warmup:
+        return (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+# ---- checkpoints: safetensors for tensors, JSON for everything else (nothing pickled is ever loaded) --------
+def _flatten_optim(opt: torch.optim.Optimizer) -> tuple[dict, dict]:
+    sd = opt.state_dict()
+    tensors, meta = {}, {"param_groups": sd["param_groups"], "state": {}}
+    for pid, st in sd["state"].items():
+        meta["state"][str(pid)] = {}
+        for k, v in st.items():
+            if torch.is_tensor(v):
+                tensors[f"{pid}.{k}"] = v.detach().cpu().contiguous()
+                meta["state"][str(pid)][k] = "__tensor__"
+            else:
+                meta["state"][str(pid)][k] = v
+    return tensors, meta
+
+
+def _unflatten_optim(tensors: dict, meta: dict) -> dict:
+    state = {}
+    for pid, st in meta["state"].items():
+        state[int(pid)] = {k: (tensors[f"{pid}.{k}"] if v == "__tensor__" else v) for k, v in st.items()}
+    return {"state": state, "param_groups": meta["param_groups"]}
+
+
+def save_checkpoint(run: Path, step: int, model: torch.nn.Module, opt, extra: dict, keep: int = 2) -> Path:
+    from safetensors.torch import save_file
+
+    ckdir = run / "ckpt"
+    final = ckdir / f"step-{step:07d}"
+    tmp = ckdir / f".step-{step:07d}.tmp"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp / "model.safetensors"))
+    otensors, ometa = _flatten_optim(opt)
+    save_file(otensors, str(tmp / "optim.safetensors"))
+    rng = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        rng["cuda"] = torch.cuda.get_rng_state()
+    save_file(rng, str(tmp / "rng.safetensors"))
+    (tmp / "state.json").write_text(json.dumps({"step": step, "optim": ometa, **extra}, default=float))
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    write_json(ckdir / "LATEST", {"step": step, "dir": final.name})
+    for old in sorted(p for p in ckdir.glob("step-*") if p != final)[:-max(keep - 1, 0) or None]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def load_checkpoint(run: Path, model: torch.nn.Module, opt) -> dict:
+    from safetensors.torch import load_file
+
+    latest = run / "ckpt" / "LATEST"
+    if not latest.is_file():
+        raise DynamoError(f"{run}: nothing to resume (no ckpt/LATEST)")
+    d = run / "ckpt" / json.loads(latest.read_text())["dir"]
+    try:
+        model.load_state_dict(load_file(str(d / "model.safetensors")))
+        state = json.loads((d / "state.json").read_text())
+        opt.load_state_dict(_unflatten_optim(load_file(str(d / "optim.safetensors")), state["optim"]))
+        rng = load_file(str(d / "rng.safetensors"))
+    except DynamoError:
+        raise
+    except Exception as e:
+        raise DynamoError(f"{d}: corrupt checkpoint ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
+    torch.set_rng_state(rng["torch"])
+    if "cuda" in rng and torch.cuda.is_available():
+        torch.cuda.set_rng_state(rng["cuda"])
+    return state
+
+
+# ---- the trainer ------------------------------------------------------------------------------------------
+class Trainer:
+    def __init__(self, cfg: PretrainConfig, data: str | Path, run: str | Path, device: str | None = None,
+                 progress: bool = True, log=print):
+        self.cfg, self.run, self.log = cfg, Path(run), log
+        self.progress = progress
+        self.store = EpisodeStore(data)
+        self.ddp = int(os.environ.get("WORLD_SIZE", "1")) > 1
+        if self.ddp and not dist.is_initialized():
+            backend = "nccl" if torch.cuda.is_available() else "gloo"
+            dist.init_process_group(backend)
+        self.rank = dist.get_rank() if self.ddp else 0
+        self.world = dist.get_world_size() if self.ddp else 1
+        if device is None:
+            device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu"
+        self.device = torch.device(device)
+        if self.device.type == "cuda":
+            torch.cuda.set_device(self.device)
+
+        from dynamo.ssl import build_objective, objective_module
+
+        action_dim = self.store.data["action"].shape[1] if self.store.has_action else 0
+        torch.manual_seed(cfg.seed)
+        self.objective = build_objective(cfg, n_views=self.store.n_views, action_dim=action_dim)
+        if cfg.init != "random":
+            self._init_encoder(cfg.init)
+        if self.ddp and self.device.type == "cuda":
+            self.objective = torch.nn.SyncBatchNorm.convert_sync_batchnorm(self.objective)
+        self.objective.to(self.device)
+        if cfg.channels_last:
+            self.objective.encoder.to(memory_format=torch.channels_last)
+        self.model = (
+            torch.nn.parallel.DistributedDataParallel(self.objective, device_ids=[self.device] if self.device.type == "cuda" else None)
+            if self.ddp else self.objective
+        )
+        mod = objective_module(cfg.method)
+        params = [p for p in self.objective.parameters() if p.requires_grad]
+        if hasattr(mod, "configure_optimizer"):
+            self.opt = mod.configure_optimizer(self.objective, cfg)
+        else:
+            self.opt = torch.optim.AdamW(params, lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
+
+        self.train_eps, self.val_eps = split_episodes(self.store.n_episodes, cfg.val_fraction, cfg.seed)
+        window = self.objective.window
+        self.windows = WindowBatches(self.store, self.train_eps, window, cfg.batch_size, cfg.seed, self.rank, self.world)
+        spe = self.windows.steps_per_epoch
+        self.total_steps = int(cfg.steps) if cfg.steps else max(1, int(round(cfg.epochs * spe)))
+        self.warmup = int(round(cfg.warmup_epochs * spe)) if cfg.steps is None else min(int(round(cfg.warmup_epochs * spe)), self.total_steps // 8)
+        self.use_bf16 = cfg.bf16 == "on" or (cfg.bf16 == "auto" and bf16_supported(self.device.type))
+        self.step = 0
+
+    def _init_encoder(self, init: str):
+        from dynamo.encoders import load_encoder
+
+        src = load_encoder(init)
+        missing, unexpected = self.objective.encoder.load_state_dict(src.state_dict(), strict=False)
+        if missing or unexpected:
+            raise DynamoError(f"{init}: weights do not fit the {self.cfg.arch} encoder (missing {missing[:3]})")
+        tgt = getattr(self.objective, "target_encoder", None)
+        if tgt is not None:
+            tgt.load_state_dict(self.objective.encoder.state_dict())
+
+    def _extra_state(self) -> dict:
+        return {"config": self.cfg.to_dict(), "total_steps": self.total_steps}
+
+    def _save_encoder(self):
+        from dynamo.encoders import save_encoder
+
+        enc_cfg = dict(self.objective.encoder_config())
+        enc_cfg.update(method=self.cfg.method, preset=self.cfg.preset, step=self.step, data=str(self.store.path),
+                       image_size=list(self.store.image_shape), n_views=self.store.n_views)
+        save_encoder(self.objective.encoder, self.run, enc_cfg)
+
+    def fit(self, resume: bool = False) -> dict:
+        cfg = self.cfg
+        main = self.rank == 0
+        if main:
+            self.run.mkdir(parents=True, exist_ok=True)
+            meta = {"config": cfg.to_dict(), "data": str(self.store.path), "image_size": list(self.store.image_shape),
+                    "n_views": self.store.n_views, "train_episodes": self.train_eps.tolist(),
+                    "val_episodes": self.val_eps.tolist(), "total_steps": self.total_steps}
+            cfg_path = self.run / "config.json"
+            if resume and cfg_path.is_file():
+                old = json.loads(cfg_path.read_text())
+                if old.get("config") != meta["config"] or old.get("data") != meta["data"]:
+                    raise DynamoError(f"{cfg_path}: the run was started with other settings; resume with the same ones")
+            elif not resume and (self.run / "ckpt" / "LATEST").exists():
+                raise DynamoError(f"{self.run}: already holds a run (use --resume to continue it, or another --out)")
+            write_json(cfg_path, meta)
+        if resume and (self.run / "ckpt" / "LATEST").exists():
+            state = load_checkpoint(self.run, self.objective, self.opt)
+            self.step = int(state["step"])
+            if main:
+                self.log(f"resumed {self.run} at step {self.step}/{self.total_steps}")
+
+        tb = None
+        if main:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+
+                tb = SummaryWriter(str(self.run / "tb"))
+            except Exception:  # tensorboard missing: JSON log only
+                tb = None
+        bar = None
+        if main and self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=self.total_steps, initial=self.step, desc=f"pretrain {cfg.method}", dynamic_ncols=True,
+                       file=sys.stderr)
+        logf = open(self.run / "log.jsonl", "a") if main else None
+        self.model.train()
+        window, views = self.objective.window, self.store.n_views
+        frames_per_step = cfg.batch_size * window * views
+        t_last, last = time.perf_counter(), {}
+        warned = False
+        next_batch = self.windows.load(self.windows.batch(self.step)) if self.step < self.total_steps else None
+        while self.step < self.total_steps:
+            batch = next_batch
+            batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+            if cfg.channels_last:
+                batch["frames"] = batch["frames"]  # (B,T,V,3,H,W) with NHWC strides: already channels_last per image
+            lr = cfg.lr * lr_factor(self.step, self.total_steps, self.warmup, cfg.schedule)
+            for g in self.opt.param_groups:
+                g["lr"] = lr * g.get("lr_scale", 1.0)
+            with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.use_bf16):
+                out = self.model(batch)
+            loss = out["loss"]
+            if not torch.isfinite(loss):
+                last_ck = self.run / "ckpt" / "LATEST"
+                raise DynamoError(
+                    f"{self.run}: loss is {loss.item()} at step {self.step}; stopped, the last checkpoint "
+                    f"({json.loads(last_ck.read_text())['dir'] if last_ck.exists() else 'none'}) is untouched"
+                )
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            gnorm = torch.nn.utils.clip_grad_norm_([p for p in self.objective.parameters() if p.requires_grad], cfg.grad_clip) \
+                if cfg.grad_clip else torch.tensor(0.0)
+            self.opt.step()
+            self.step += 1
+            self.objective.on_step(self.step, self.total_steps)
+            # prefetch the next batch while the scalars are logged
+            next_batch = self.windows.load(self.windows.batch(self.step)) if self.step < self.total_steps else None
+
+            if main and (self.step % cfg.log_every == 0 or self.step == self.total_steps):
+                now = time.perf_counter()
+                n = self.step - last.get("step", self.step - cfg.log_every)
+                fps = frames_per_step * n / max(now - t_last, 1e-9)
+                t_last = now
+                scalars = {k: float(v.detach()) for k, v in out.items()}
+                scalars.update(lr=lr, grad_norm=float(gnorm), frames_per_s=fps)
+                last = {"step": self.step, **scalars}
+                logf.write(json.dumps(last) + "\n")
+                logf.flush()
+                if tb is not None:
+                    for k, v in scalars.items():
+                        tb.add_scalar(f"train/{k}", v, self.step)
+                std = scalars.get("embed_std")
+                if std is not None and std < cfg.collapse_std and not warned:
+                    warned = True
+                    self.log(f"WARNING: representation collapse? mean per-dimension embedding std {std:.2e} "
+                             f"< {cfg.collapse_std:g} at step {self.step}")
+                if bar is not None:
+                    bar.set_postfix(loss=f"{scalars['loss']:.4f}", std=f"{std:.3f}" if std is not None else "-",
+                                    fps=f"{fps:.0f}")
+            if bar is not None:
+                bar.update(1)
+            if main and (self.step % cfg.ckpt_every == 0 or self.step == self.total_steps):
+                save_checkpoint(self.run, self.step, self.objective, self.opt, self._extra_state())
+        if bar is not None:
+            bar.close()
+        if main:
+            self._save_encoder()
+            if tb is not None:
+                tb.close()
+            logf.close()
+        if self.ddp:
+            dist.barrier()
+        return last
+
+
+def pretrain(cfg: PretrainConfig, data, run, resume: bool = False, device=None, progress=True, log=print) -> dict:
+    trainer = Trainer(cfg, data, run, device=device, progress=progress, log=log)
+    return trainer.fit(resume=resume)
