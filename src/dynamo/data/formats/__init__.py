@@ -1,1 +1,97 @@
+"""Importers: datasets people already have -> EpisodeStore.
 
+    lerobot   LeRobotDataset v2.0 / v2.1 / v3.0 (meta/info.json, parquet, mp4 or images in parquet)
+    zarr      Diffusion Policy replay-buffer zarr (validated in place, or copied with other keys)
+    hdf5      robomimic / LIBERO (data/demo_<n>), Minari (episode_<n>), D4RL (flat arrays + terminals)
+    video     a folder of per-episode recordings: <episode>/<camera>.mp4 or <camera>/ images + actions.npy|csv
+
+Each format module has a Source class, ``Source(src, cameras, action_key, state_key)`` with ``cameras``
+(source names of the views, in order), ``n_episodes``, ``attrs`` and ``__iter__`` yielding one
+``Episode`` at a time. ``import_dataset`` streams those episodes through an ``EpisodeWriter``: memory
+holds one episode, the output appears at ``out`` only when every episode is written (the writer fills
+``out.partial`` and renames it), and any error removes the partial folder.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+import numpy as np
+
+from dynamo import DynamoError
+from dynamo.data.formats._common import Episode, parse_size, resize_frames
+
+FORMATS = {
+    "lerobot": ("dynamo.data.formats.lerobot", "LeRobotSource"),
+    "zarr": ("dynamo.data.formats.zarr_dp", "ZarrSource"),
+    "hdf5": ("dynamo.data.formats.hdf5", "HDF5Source"),
+    "video": ("dynamo.data.formats.video", "VideoFolderSource"),
+}
+
+__all__ = ["FORMATS", "Episode", "open_source", "import_dataset"]
+
+
+def open_source(fmt: str, src, cameras=None, action_key=None, state_key=None):
+    """The reader for ``src`` in format ``fmt`` (checks layout, cameras and keys up front)."""
+    if fmt not in FORMATS:
+        raise DynamoError(f"format {fmt!r}: unknown (choose from {', '.join(FORMATS)})")
+    module, cls = FORMATS[fmt]
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        raise DynamoError(f"format {fmt!r} needs the {e.name!r} package: pip install 'dynamo[formats]'") from None
+    return getattr(mod, cls)(src, cameras=cameras, action_key=action_key, state_key=state_key)
+
+
+def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=None, image_size=None,
+                   progress: bool = True, overwrite: bool = False):
+    """Convert ``src`` into an EpisodeStore at ``out``, one episode at a time; returns the store.
+
+    ``image_size`` (S or (H, W) or 'HxW') resizes every frame with PIL's antialiased bilinear filter
+    (no crop, aspect ratio not kept); without it all cameras must already share one size.
+    """
+    from tqdm import tqdm
+
+    from dynamo.data.store import EpisodeWriter
+
+    source = open_source(fmt, src, cameras=cameras, action_key=action_key, state_key=state_key)
+    size = parse_size(image_size)
+    attrs = {
+        "source_format": fmt, "source": str(Path(src).resolve()), "cameras": list(source.cameras),
+        "image_size": list(size) if size else None,
+        **{k: v for k, v in source.attrs.items() if k not in ("views",)},
+    }
+    writer = EpisodeWriter(out, attrs=_jsonable(attrs), overwrite=overwrite)
+    hw, steps = None, 0
+    try:
+        with tqdm(total=source.n_episodes, unit="ep", desc=f"import {fmt}", disable=None if progress else True) as bar:
+            for ep in source:
+                ep.check(source.cameras)
+                views = [resize_frames(v, size) for v in ep.views]
+                sizes = {c: tuple(v.shape[1:3]) for c, v in zip(source.cameras, views)}
+                if len(set(sizes.values())) > 1:
+                    raise DynamoError(f"{ep.name}: cameras have different image sizes {sizes}; pass --image-size S")
+                if hw is not None and tuple(views[0].shape[1:3]) != hw:
+                    raise DynamoError(f"{ep.name}: images are {tuple(views[0].shape[1:3])}, earlier episodes {hw}; "
+                                      "pass --image-size S")
+                hw = tuple(views[0].shape[1:3])
+                try:
+                    writer.add_episode(np.stack(views, axis=1), state=ep.state, action=ep.action, **ep.extra)
+                except DynamoError as e:
+                    raise DynamoError(f"{ep.name}: {e}") from None
+                steps += len(views[0])
+                bar.update(1)
+                bar.set_postfix(frames=steps, refresh=False)
+        if writer.n_episodes == 0:
+            raise DynamoError(f"{src}: no episodes")
+    except BaseException:
+        writer.abort()
+        raise
+    return writer.commit()
+
+
+def _jsonable(d: dict) -> dict:
+    import json
+
+    return json.loads(json.dumps(d, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))

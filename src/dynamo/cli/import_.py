@@ -1,0 +1,73 @@
+"""`dynamo import FORMAT SRC --out DATA`: datasets people already have -> EpisodeStore.
+
+    dynamo import lerobot  ~/lerobot/pusht --out data/pusht --cameras observation.image
+    dynamo import hdf5     robomimic/lift/ph/image.hdf5 --out data/lift --cameras agentview,robot0_eye_in_hand
+    dynamo import video    recordings/allegro --out data/allegro --image-size 224
+    dynamo import zarr     pusht_cchi_v7_replay.zarr                 (no --out: validate in place, no copy)
+
+Streaming, one episode in memory at a time; the output appears only when complete (DATA.partial
+while writing, removed on error). See ``dynamo.data.formats`` for the exact layouts read.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dynamo import DynamoError
+
+
+def add_parser(sub):
+    from dynamo.data.formats import FORMATS
+
+    p = sub.add_parser("import", help="convert a LeRobot / zarr / HDF5 / video-folder dataset into an episode store",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("format", choices=list(FORMATS), help="source layout")
+    p.add_argument("src", help="source dataset (folder or file)")
+    p.add_argument("--out", help="output store folder (required except for `zarr`, which then only validates)")
+    p.add_argument("--cameras", help="comma list of cameras = views, in order (default: all the source has)")
+    p.add_argument("--action-key", help="action array / column / file stem (comma list: concatenated)")
+    p.add_argument("--state-key", help="state array(s) / column(s) / file stem (comma list: concatenated)")
+    p.add_argument("--image-size", help="resize frames to S x S (or HxW), PIL bilinear with antialiasing, no crop")
+    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists (only once the import succeeds)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
+    p.set_defaults(func=run)
+    return p
+
+
+def _summary(store, copied=True) -> dict:
+    return {
+        "path": str(store.path), "episodes": store.n_episodes, "steps": store.n_steps, "views": store.views,
+        "cameras": store.attrs.get("cameras"), "image_size": list(store.image_shape),
+        "state_dim": int(store.data["state"].shape[1]) if store.has_state else 0,
+        "action_dim": int(store.data["action"].shape[1]) if store.has_action else 0, "copied": copied,
+    }
+
+
+def run(args) -> int:
+    from dynamo.cli import print_json
+    from dynamo.data.formats import import_dataset
+
+    if args.out is None:
+        if args.format != "zarr":
+            raise DynamoError(f"import {args.format}: --out DATA is required")
+        if args.cameras or args.action_key or args.state_key or args.image_size:
+            raise DynamoError("import zarr: --cameras / --action-key / --state-key / --image-size need --out (a copy)")
+        from dynamo.data.formats.zarr_dp import validate
+
+        info = validate(args.src)
+        print(f"{args.src}: opens as an episode store with no copy: {info['episodes']} episodes, {info['steps']} steps, "
+              f"views {info['views']}, image {tuple(info['image_size'])}, state={info['state']}, action={info['action']}")
+    else:
+        if Path(args.out).resolve() == Path(args.src).resolve():
+            raise DynamoError(f"{args.out}: --out is the source itself")
+        store = import_dataset(args.format, args.src, args.out, cameras=args.cameras, action_key=args.action_key,
+                               state_key=args.state_key, image_size=args.image_size, progress=not args.no_progress,
+                               overwrite=args.overwrite)
+        info = _summary(store)
+        print(f"{store.path}: {info['episodes']} episodes, {info['steps']} steps, views {info['views']} "
+              f"(cameras {info['cameras']}), image {tuple(info['image_size'])}, "
+              f"state dim {info['state_dim']}, action dim {info['action_dim']}")
+    if args.json:
+        print_json(info)
+    return 0

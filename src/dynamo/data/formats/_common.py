@@ -1,0 +1,166 @@
+"""Shared pieces of the importers: the Episode a reader yields, image normalisation, resizing, key lists.
+
+Every reader turns one source episode into an ``Episode``: one (T, H, W, 3) uint8 array per camera plus
+(T, d) float32 state/action. The driver in ``dynamo.data.formats`` resizes, checks and writes it, so a
+reader only has to know its file layout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dynamo import DynamoError
+
+
+@dataclass
+class Episode:
+    name: str                                   # file / group it came from: named in errors
+    views: list[np.ndarray]                     # V x (T, H, W, 3) uint8, in camera order
+    action: np.ndarray | None = None            # (T, da) float32
+    state: np.ndarray | None = None             # (T, ds) float32
+    extra: dict = field(default_factory=dict)   # further (T, k) arrays written as data/<key>
+
+    def check(self, cameras: list[str]) -> int:
+        """The episode's length T; every view, the action and the state must agree on it."""
+        if not self.views:
+            raise DynamoError(f"{self.name}: no camera frames")
+        T = len(self.views[0])
+        for cam, v in zip(cameras, self.views):
+            if len(v) != T:
+                raise DynamoError(f"{self.name}: camera {cam!r} has {len(v)} frames, camera {cameras[0]!r} has {T}")
+        if T == 0:
+            raise DynamoError(f"{self.name}: empty episode (0 frames)")
+        for k, v in (("action", self.action), ("state", self.state), *self.extra.items()):
+            if v is not None and len(v) != T:
+                raise DynamoError(f"{self.name}: {k} has {len(v)} rows but the cameras have {T} frames")
+        return T
+
+
+def split_keys(s: str | None) -> list[str] | None:
+    """'a,b' -> ['a', 'b']; None / '' -> None."""
+    if s is None:
+        return None
+    keys = [k.strip() for k in str(s).split(",") if k.strip()]
+    return keys or None
+
+
+def as_rows(x, where: str) -> np.ndarray:
+    """Any numeric (T,) / (T, ...) array -> (T, d) float32."""
+    x = np.asarray(x)
+    if x.dtype == object or not (np.issubdtype(x.dtype, np.number) or x.dtype == np.bool_):
+        raise DynamoError(f"{where}: not a numeric array (dtype {x.dtype})")
+    x = x.astype(np.float32)
+    return x.reshape(len(x), -1) if x.ndim != 2 else x
+
+
+def concat_rows(parts: list[np.ndarray]) -> np.ndarray | None:
+    return None if not parts else np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
+
+
+def looks_like_images(shape, dtype) -> bool:
+    """(T, H, W, C) or (T, C, H, W) with C in {1, 3, 4} and H, W >= 8."""
+    if len(shape) != 4:
+        return False
+    if shape[-1] in (1, 3, 4) and min(shape[1:3]) >= 8:
+        return True
+    return shape[1] in (1, 3, 4) and min(shape[2:4]) >= 8 and dtype == np.uint8
+
+
+def to_uint8_rgb(x, where: str) -> np.ndarray:
+    """Frames in any common layout -> (T, H, W, 3) uint8.
+
+    Accepts HWC or CHW, 1 (grey), 3 (RGB) or 4 (RGBA: alpha dropped) channels, uint8 or float
+    (floats with max <= 1 are scaled by 255, others rounded and clipped to [0, 255]).
+    """
+    x = np.asarray(x)
+    if x.ndim == 3:  # (T, H, W) grey
+        x = x[..., None]
+    if x.ndim != 4:
+        raise DynamoError(f"{where}: frames have shape {x.shape}, expected (T, H, W, 3)")
+    if x.shape[-1] not in (1, 3, 4) and x.shape[1] in (1, 3, 4):
+        x = x.transpose(0, 2, 3, 1)  # CHW -> HWC
+    c = x.shape[-1]
+    if c not in (1, 3, 4):
+        raise DynamoError(f"{where}: frames have shape {x.shape}, expected (T, H, W, 3)")
+    if c == 4:
+        x = x[..., :3]
+    if x.dtype != np.uint8:
+        if not np.issubdtype(x.dtype, np.number):
+            raise DynamoError(f"{where}: frames have dtype {x.dtype}, expected uint8")
+        x = x.astype(np.float32)
+        if x.size and float(x.max()) <= 1.0:
+            x = x * 255.0
+        x = np.clip(np.rint(x), 0, 255).astype(np.uint8)
+    if c == 1:
+        x = np.repeat(x, 3, axis=-1)
+    return np.ascontiguousarray(x)
+
+
+def parse_size(s) -> tuple[int, int] | None:
+    """'96' -> (96, 96); '120x160' -> (120, 160) as (H, W); None -> None."""
+    if s is None or s == "":
+        return None
+    if isinstance(s, int):
+        return (s, s)
+    if isinstance(s, (tuple, list)):
+        return (int(s[0]), int(s[1]))
+    parts = str(s).lower().replace(",", "x").split("x")
+    try:
+        hw = tuple(int(p) for p in parts)
+    except ValueError:
+        raise DynamoError(f"--image-size: {s!r} is not S or HxW") from None
+    if len(hw) == 1:
+        hw = (hw[0], hw[0])
+    if len(hw) != 2 or min(hw) <= 0:
+        raise DynamoError(f"--image-size: {s!r} is not S or HxW")
+    return hw
+
+
+def resize_frames(x: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
+    """(T, H, W, 3) uint8 -> (T, h, w, 3) uint8, each frame resized with PIL's bilinear filter.
+
+    PIL's bilinear resampling is antialiased: when shrinking, the triangle filter is widened by the
+    reduction factor, so every source pixel contributes (no aliasing from skipped pixels). The aspect
+    ratio is not kept: frames are scaled to exactly (h, w), no cropping.
+    """
+    if size is None or tuple(x.shape[1:3]) == tuple(size):
+        return x
+    from PIL import Image
+
+    h, w = size
+    out = np.empty((len(x), h, w, 3), dtype=np.uint8)
+    for i, f in enumerate(x):
+        out[i] = np.asarray(Image.fromarray(f).resize((w, h), Image.BILINEAR))
+    return out
+
+
+def decode_image_bytes(data: bytes, where: str) -> np.ndarray:
+    """PNG / JPEG / ... bytes -> (H, W, 3) uint8."""
+    import io
+
+    from PIL import Image
+
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            return np.asarray(im.convert("RGB"))
+    except Exception as e:
+        raise DynamoError(f"{where}: unreadable image ({type(e).__name__}: {e})") from None
+
+
+def read_image_file(path, where: str | None = None) -> np.ndarray:
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"))
+    except Exception as e:
+        raise DynamoError(f"{where or path}: unreadable image ({type(e).__name__}: {e})") from None
+
+
+def natural_key(s: str):
+    """Sort 'ep2' before 'ep10'."""
+    import re
+
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", str(s))]

@@ -1,0 +1,258 @@
+"""The ``lerobot`` importer: LeRobotDataset folders, format v2.0 / v2.1 and v3.0, read with pyarrow + PyAV.
+
+Both versions describe themselves in ``meta/info.json``: ``codebase_version``, ``fps``, ``chunks_size``,
+``features`` ({key: {dtype, shape, names}}, cameras have dtype ``video`` or ``image``), and two path
+templates, ``data_path`` and ``video_path``.
+
+v2.x -- one parquet file and one mp4 per camera for each episode::
+
+    meta/info.json       data_path  = data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet
+                         video_path = videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4
+    meta/episodes.jsonl  one {"episode_index", "tasks", "length"} per line   (episode_chunk = index // chunks_size)
+
+v3.0 -- many episodes per parquet file and per mp4; per-episode offsets in ``meta/episodes``::
+
+    meta/info.json       data_path  = data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet
+                         video_path = videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4
+    meta/episodes/chunk-000/file-000.parquet   one row per episode: episode_index, length,
+                         data/chunk_index, data/file_index, dataset_from_index, dataset_to_index,
+                         videos/<key>/chunk_index, videos/<key>/file_index,
+                         videos/<key>/from_timestamp, videos/<key>/to_timestamp
+
+Rows of a data file hold ``episode_index``, ``frame_index``, ``timestamp`` (seconds from the episode's
+start), ``index``, ``task_index`` and the features (``action``, ``observation.state``, ...; an ``image``
+feature is a struct {bytes, path} of an encoded PNG/JPEG). The frame of a ``video`` camera for a row is
+the one at ``timestamp`` (v2) or ``from_timestamp + timestamp`` (v3) in its mp4; we take the nearest
+decoded frame and reject any farther than half a frame period.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from dynamo import DynamoError
+from dynamo.data.formats._common import Episode, as_rows, concat_rows, decode_image_bytes, split_keys, to_uint8_rgb
+from dynamo.data.formats.video import read_video_at
+
+CAMERA_DTYPES = ("video", "image")
+
+
+def _pa():
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    return pa, pc, pq
+
+
+def column_rows(col, where: str) -> np.ndarray:
+    """A parquet column of scalars or (nested) fixed-length lists -> (T, d) float32."""
+    pa, _, _ = _pa()
+    arr = col.combine_chunks() if hasattr(col, "combine_chunks") else col
+    n = len(arr)
+    vals = arr
+    while pa.types.is_list(vals.type) or pa.types.is_large_list(vals.type) or pa.types.is_fixed_size_list(vals.type):
+        vals = vals.flatten()
+    try:
+        x = vals.to_numpy(zero_copy_only=False)
+    except Exception as e:
+        raise DynamoError(f"{where}: not a numeric column ({arr.type}: {e})") from None
+    if n and x.size % n:
+        raise DynamoError(f"{where}: rows have different lengths ({x.size} values for {n} rows)")
+    return as_rows(x.reshape(n, -1) if n else x.reshape(0, 0), where)
+
+
+class LeRobotSource:
+    format = "lerobot"
+
+    def __init__(self, src, cameras=None, action_key=None, state_key=None):
+        self.root = Path(src)
+        info_path = self.root / "meta" / "info.json"
+        if not info_path.exists():
+            raise DynamoError(f"{info_path}: missing (a LeRobot dataset has meta/info.json)")
+        try:
+            self.info = json.loads(info_path.read_text())
+        except json.JSONDecodeError as e:
+            raise DynamoError(f"{info_path}: not valid JSON ({e})") from None
+        self.info_path = info_path
+        for k in ("features", "fps", "data_path"):
+            if k not in self.info:
+                raise DynamoError(f"{info_path}: no {k!r} field")
+        version = str(self.info.get("codebase_version", "v2.1"))
+        self.major = int(version.lstrip("v").split(".")[0] or 0)
+        if self.major not in (2, 3):
+            raise DynamoError(f"{info_path}: codebase_version {version!r} is not supported (v2.0, v2.1, v3.0)")
+        self.version = version
+        self.fps = float(self.info["fps"])
+        self.features = self.info["features"]
+        self.chunks_size = int(self.info.get("chunks_size", 1000))
+
+        all_cams = [k for k, f in self.features.items() if f.get("dtype") in CAMERA_DTYPES]
+        want = split_keys(cameras)
+        if want is None:
+            if not all_cams:
+                raise DynamoError(f"{info_path}: features has no camera (no feature of dtype video or image)")
+            self.cameras = all_cams
+        else:
+            self.cameras = [self._camera_key(c, all_cams) for c in want]
+        if any(self.features[c]["dtype"] == "video" for c in self.cameras) and "video_path" not in self.info:
+            raise DynamoError(f"{info_path}: no 'video_path' field, but cameras are stored as video")
+
+        self.action_keys = self._keys(action_key, "action", "--action-key")
+        self.state_keys = self._keys(state_key, "observation.state", "--state-key")
+        self.episodes = self._episode_table()
+        self.n_episodes = len(self.episodes)
+        self.attrs = {"fps": self.fps, "codebase_version": self.version}
+        self._cache = (None, None)  # (path, table) of the v3 data file being read
+
+    # ---- metadata -------------------------------------------------------------------------------
+    def _camera_key(self, c: str, all_cams: list[str]) -> str:
+        if c in all_cams:
+            return c
+        short = [k for k in all_cams if k.split(".")[-1] == c]
+        if len(short) == 1:
+            return short[0]
+        raise DynamoError(f"{self.info_path}: features has no camera {c!r} (cameras: {all_cams})")
+
+    def _keys(self, given, default: str, flag: str) -> list[str]:
+        keys = split_keys(given)
+        if keys is None:
+            return [default] if default in self.features else []
+        for k in keys:
+            if k not in self.features:
+                raise DynamoError(f"{self.info_path}: features has no {k!r} ({flag}; features: {list(self.features)})")
+        return keys
+
+    def _episode_table(self) -> list[dict]:
+        if self.major == 2:
+            path = self.root / "meta" / "episodes.jsonl"
+            if path.exists():
+                rows = []
+                for i, line in enumerate(path.read_text().splitlines()):
+                    if line.strip():
+                        try:
+                            rows.append(json.loads(line))
+                        except json.JSONDecodeError as e:
+                            raise DynamoError(f"{path}: line {i + 1} is not JSON ({e})") from None
+                return sorted(rows, key=lambda r: int(r["episode_index"]))
+            if "total_episodes" not in self.info:
+                raise DynamoError(f"{path}: missing, and {self.info_path} has no 'total_episodes'")
+            return [{"episode_index": i} for i in range(int(self.info["total_episodes"]))]
+        _, _, pq = _pa()
+        files = sorted((self.root / "meta" / "episodes").glob("**/*.parquet"))
+        if not files:
+            raise DynamoError(f"{self.root / 'meta' / 'episodes'}: no parquet files (v3.0 keeps per-episode offsets there)")
+        rows = []
+        for f in files:
+            try:
+                schema = pq.read_schema(f)
+                cols = [c for c in schema.names if not c.startswith("stats/")]
+                rows += pq.read_table(f, columns=cols).to_pylist()
+            except Exception as e:
+                raise DynamoError(f"{f}: unreadable parquet ({type(e).__name__}: {e})") from None
+        need = ["episode_index", "data/chunk_index", "data/file_index"]
+        for c in self.cameras:
+            if self.features[c]["dtype"] == "video":
+                need += [f"videos/{c}/chunk_index", f"videos/{c}/file_index", f"videos/{c}/from_timestamp"]
+        for k in need:
+            if rows and k not in rows[0]:
+                raise DynamoError(f"{files[0]}: no column {k!r}")
+        return sorted(rows, key=lambda r: int(r["episode_index"]))
+
+    def _path(self, template_key: str, **kw) -> Path:
+        return self.root / self.info[template_key].format(**kw)
+
+    # ---- one episode ----------------------------------------------------------------------------
+    def _rows(self, ep: dict):
+        """(path, table) of this episode's rows, in frame order."""
+        pa, pc, pq = _pa()
+        e = int(ep["episode_index"])
+        if self.major == 2:
+            path = self._path("data_path", episode_chunk=e // self.chunks_size, episode_index=e,
+                              chunk_index=e // self.chunks_size, file_index=e)
+            table = self._read_parquet(path)
+        else:
+            path = self._path("data_path", chunk_index=int(ep["data/chunk_index"]), file_index=int(ep["data/file_index"]),
+                              episode_chunk=int(ep["data/chunk_index"]), episode_index=e)
+            if self._cache[0] != path:
+                self._cache = (path, None)  # drop the previous file before reading the next
+                self._cache = (path, self._read_parquet(path))
+            table = self._cache[1]
+        if "episode_index" in table.column_names:
+            table = table.filter(pc.equal(table["episode_index"], e))
+        if "frame_index" in table.column_names and len(table):
+            order = np.argsort(table["frame_index"].to_numpy(), kind="stable")
+            if np.any(np.diff(order) != 1):
+                table = table.take(pa.array(order))
+        if len(table) == 0:
+            raise DynamoError(f"{path}: no rows for episode {e}")
+        if "length" in ep and ep["length"] is not None and int(ep["length"]) != len(table):
+            raise DynamoError(f"{path}: episode {e} has {len(table)} rows, meta/episodes says length {ep['length']}")
+        return path, table
+
+    def _read_parquet(self, path: Path):
+        _, _, pq = _pa()
+        if not path.exists():
+            raise DynamoError(f"{path}: missing data file")
+        try:
+            names = pq.read_schema(path).names
+        except Exception as e:
+            raise DynamoError(f"{path}: unreadable parquet ({type(e).__name__}: {e})") from None
+        want = ["episode_index", "frame_index", "timestamp", *self.action_keys, *self.state_keys,
+                *[c for c in self.cameras if self.features[c]["dtype"] == "image"]]
+        for k in want:
+            if k not in names and k not in ("episode_index", "frame_index", "timestamp"):
+                raise DynamoError(f"{path}: no column {k!r} (columns: {names})")
+        try:
+            return pq.read_table(path, columns=[k for k in dict.fromkeys(want) if k in names])
+        except Exception as e:
+            raise DynamoError(f"{path}: unreadable parquet ({type(e).__name__}: {e})") from None
+
+    def _camera(self, cam: str, ep: dict, path: Path, table) -> np.ndarray:
+        e = int(ep["episode_index"])
+        if self.features[cam]["dtype"] == "image":
+            where = f"{path}: column {cam!r}"
+            out = []
+            for i, v in enumerate(table[cam].to_pylist()):
+                if isinstance(v, dict):
+                    if v.get("bytes"):
+                        out.append(decode_image_bytes(v["bytes"], f"{where} row {i}"))
+                        continue
+                    p = v.get("path")
+                    if p and (self.root / p).exists():
+                        from dynamo.data.formats._common import read_image_file
+
+                        out.append(read_image_file(self.root / p, f"{where} row {i}"))
+                        continue
+                    raise DynamoError(f"{where} row {i}: image has neither bytes nor a readable path ({p!r})")
+                if v is None:
+                    raise DynamoError(f"{where} row {i}: empty image")
+                out.append(np.asarray(v))
+            return to_uint8_rgb(np.stack(out), where)
+        if "timestamp" in table.column_names:
+            ts = table["timestamp"].to_numpy().astype(np.float64)
+        else:
+            ts = np.arange(len(table)) / self.fps
+        if self.major == 2:
+            chunk = e // self.chunks_size
+            video = self._path("video_path", episode_chunk=chunk, video_key=cam, episode_index=e,
+                               chunk_index=chunk, file_index=e)
+        else:
+            video = self._path("video_path", video_key=cam, chunk_index=int(ep[f"videos/{cam}/chunk_index"]),
+                               file_index=int(ep[f"videos/{cam}/file_index"]), episode_index=e, episode_chunk=0)
+            ts = ts + float(ep[f"videos/{cam}/from_timestamp"])
+        if not video.exists():
+            raise DynamoError(f"{video}: missing video for camera {cam!r}, episode {e}")
+        return read_video_at(video, ts, tolerance_s=0.5 / self.fps)
+
+    def __iter__(self):
+        for ep in self.episodes:
+            path, table = self._rows(ep)
+            views = [self._camera(c, ep, path, table) for c in self.cameras]
+            action = concat_rows([column_rows(table[k], f"{path}: column {k!r}") for k in self.action_keys])
+            state = concat_rows([column_rows(table[k], f"{path}: column {k!r}") for k in self.state_keys])
+            yield Episode(name=f"{path} (episode {int(ep['episode_index'])})", views=views, action=action, state=state)
+        self._cache = (None, None)
