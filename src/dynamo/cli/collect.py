@@ -1,0 +1,40 @@
+"""`dynamo collect ENV --episodes N --image-size S --seed K --out DATA [--workers W]`: scripted-expert
+demonstrations -> EpisodeStore (Diffusion Policy's zarr layout). Rerun the same command to resume a
+killed collection."""
+
+from __future__ import annotations
+
+import time
+
+
+def add_parser(sub):
+    p = sub.add_parser("collect", help="scripted-expert demonstrations -> episode store",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("env", help="environment name (see dynamo.envs.base.REGISTRY: toy, pusht, blockpush)")
+    p.add_argument("--episodes", type=int, required=True, help="number of successful episodes to keep")
+    p.add_argument("--image-size", type=int, default=96, help="frame size in px (96 for CPU work, 224 as in the paper)")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed K: candidate i uses env seed K*100000+i")
+    p.add_argument("--out", required=True, help="output store folder (written atomically)")
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from dynamo.cli import print_json
+    from dynamo.data.collect import collect
+
+    t0 = time.perf_counter()
+    store = collect(args.env, args.episodes, image_size=args.image_size, seed=args.seed, out=args.out,
+                    workers=args.workers, progress=not args.no_progress)
+    dt = time.perf_counter() - t0
+    lengths = store.episode_lengths
+    summary = {"out": str(store.path), "env": args.env, "episodes": store.n_episodes, "steps": store.n_steps,
+               "mean_length": float(lengths.mean()), "image_size": args.image_size, "seconds": round(dt, 2)}
+    print(f"wrote {store.n_episodes} episodes ({store.n_steps} steps, mean length {lengths.mean():.0f}) "
+          f"to {store.path} in {dt:.1f} s")
+    if args.json:
+        print_json(summary)
+    return 0

@@ -1,0 +1,72 @@
+"""`dynamo eval --policy expert|random|POLICY_DIR --env pusht --episodes N [--workers W] [--video DIR] [--json]`:
+roll a policy out for N seeded episodes and report the benchmark's metric (Push-T: mean final coverage,
+plus max coverage and success rate)."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+
+def add_parser(sub):
+    p = sub.add_parser("eval", help="rollouts with the benchmark's metric, per-episode JSON, videos",
+                       description=__doc__.split("\n")[0])
+    p.add_argument("--policy", required=True, help="expert | random | a policy folder (dynamo train-policy output)")
+    p.add_argument("--env", default="pusht", help="environment name (pusht, blockpush, toy)")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--seed", type=int, default=0, help="evaluation seed S: episode i uses env seed 10**9 + S*100000 + i")
+    p.add_argument("--image-size", type=int, default=None,
+                   help="observation size in px (default: the policy's, else 96)")
+    p.add_argument("--max-steps", type=int, default=None, help="step limit (default: the env's)")
+    p.add_argument("--video", default=None, metavar="DIR", help="write videos of the first --n-videos episodes here")
+    p.add_argument("--n-videos", type=int, default=4)
+    p.add_argument("--out", default=None, help="JSON report with per-episode results (default: DIR/eval.json with --video)")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object on the last line")
+    p.set_defaults(func=run)
+    return p
+
+
+def policy_factory(spec: str, env_name: str):
+    """(picklable factory, name, the policy's image size or None) for --policy SPEC."""
+    from dynamo import DynamoError, load_policy
+    from dynamo.eval.rollout import ExpertPolicy, RandomPolicy
+
+    if spec == "expert":
+        return functools.partial(ExpertPolicy, env_name), "expert", None
+    if spec == "random":
+        return RandomPolicy, "random", None
+    path = Path(spec)
+    if not path.is_dir():
+        raise DynamoError(f"{spec}: not a policy folder (expected expert, random or a folder from train-policy)")
+    probe = load_policy(path)  # fail here, once, with the loader's message, before starting workers
+    size = getattr(probe, "image_size", None)
+    del probe
+    return functools.partial(load_policy, str(path)), str(path), size
+
+
+def run(args) -> int:
+    from dynamo.cli import print_json
+    from dynamo.envs.base import get_spec
+    from dynamo.eval.rollout import evaluate
+
+    get_spec(args.env)
+    factory, name, policy_size = policy_factory(args.policy, args.env)
+    image_size = args.image_size or policy_size or 96
+    out = args.out or (str(Path(args.video) / "eval.json") if args.video else None)
+    result = evaluate(args.env, factory, args.episodes, seed=args.seed, workers=args.workers, image_size=image_size,
+                      video_dir=args.video, n_videos=args.n_videos, max_steps=args.max_steps, out=out,
+                      progress=not args.no_progress)
+    s = {"policy": name, **result["summary"], "image_size": image_size}
+    if out:
+        s["report"] = out
+    videos = [e["video"] for e in result["episodes"] if "video" in e]
+    if videos:
+        s["videos"] = videos
+    keys = [k for k in ("final_coverage_mean", "max_coverage_mean", "success_rate") if k in s]
+    print(f"{args.env} / {name}: " + ", ".join(f"{k} {s[k]:.3f}" for k in keys)
+          + f" over {s['episodes']} episodes ({s['env_steps_per_s']:.0f} env steps/s)")
+    if args.json:
+        print_json(s)
+    return 0

@@ -1,0 +1,166 @@
+"""Demonstrations from a scripted expert, for any env module with ``expert_episode(seed, image_size)``.
+
+Seeds. Candidate episode ``i`` (i = 0, 1, 2, ...) of a collection with seed K runs the expert on env seed
+``K * SEED_STRIDE + i``. Only successful episodes are kept: a failed candidate is dropped and the next
+seed is tried, so the dataset is "the first N successful candidates", a deterministic function of
+(env, K, image size). With the default K = 0 the seeds are 0, 1, 2, ...; evaluation
+(``dynamo.eval.rollout``) uses seeds from ``EVAL_SEED_BASE`` = 10**9 on, so they never overlap
+(for any K < 10,000 and fewer than 100,000 candidates per collection).
+
+Parallel workers run candidates ahead in seed order; results are written in seed order, so the output
+is identical for any number of workers. The store is filled through ``EpisodeWriter`` (atomic: it lives
+in ``<out>.partial`` until complete). A killed collection is resumed by running the same command again:
+the partial store's attrs (env, image size, seed) must match, its whole episodes are kept, and
+``meta/episode_seeds`` tells where to continue.
+"""
+
+from __future__ import annotations
+
+import importlib
+import multiprocessing as mp
+import os
+from collections import deque
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from dynamo import DynamoError
+from dynamo.data.store import EpisodeStore, EpisodeWriter
+from dynamo.envs.base import env_module, get_spec
+
+SEED_STRIDE = 100_000
+EVAL_SEED_BASE = 10**9
+FORMAT = "dynamo-collect-1"
+
+
+def candidate_seed(seed: int, i: int) -> int:
+    return int(seed) * SEED_STRIDE + int(i)
+
+
+def _init_worker():
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
+def _episode(module: str, seed: int, image_size: int) -> dict:
+    """Worker: one expert episode of env module ``module`` (picklable by name)."""
+    return importlib.import_module(module).expert_episode(seed, image_size)
+
+
+def dataset_attrs(env_name: str, image_size: int, seed: int) -> dict:
+    return {"format": FORMAT, "env": env_name, "image_size": int(image_size), "seed": int(seed),
+            "seed_rule": f"seed * {SEED_STRIDE} + i, successful episodes only"}
+
+
+def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, out: str | os.PathLike = "data",
+            workers: int = 1, progress: bool = True, max_candidates: int | None = None,
+            on_episode: Callable[[int, dict], None] | None = None) -> EpisodeStore:
+    """Collect ``episodes`` successful expert episodes of ``env_name`` into the store ``out``.
+
+    ``max_candidates`` (default 3 * episodes + 20) bounds how many seeds are tried before giving up.
+    ``on_episode(n_written, episode)`` is called after each written episode (progress hooks, tests).
+    """
+    spec = get_spec(env_name)           # unknown name -> DynamoError
+    module = env_module(env_name)       # missing extra -> DynamoError
+    if not hasattr(module, "expert_episode"):
+        raise DynamoError(f"environment {env_name!r} has no scripted expert (expert_episode) to collect with")
+    if int(episodes) <= 0:
+        raise DynamoError(f"--episodes must be positive, got {episodes}")
+    if int(image_size) <= 0:
+        raise DynamoError(f"--image-size must be positive, got {image_size}")
+    if int(workers) <= 0:
+        raise DynamoError(f"--workers must be positive, got {workers}")
+    out = Path(out)
+    attrs = dataset_attrs(env_name, image_size, seed)
+    if out.exists():
+        _check_existing(out, attrs)
+        store = EpisodeStore(out)
+        if store.n_episodes >= episodes:
+            return store  # the same dataset, already complete
+        raise DynamoError(f"{out}: already holds {store.n_episodes} episodes of this dataset (asked for {episodes}); "
+                          "choose another --out")
+    max_candidates = int(max_candidates or 3 * episodes + 20)
+
+    writer = EpisodeWriter(out, attrs=attrs, resume=True)  # refuses a partial dataset with other attrs
+    meta = writer.root["meta"]
+    if "episode_seeds" not in meta:
+        meta.zeros("episode_seeds", shape=(0,), chunks=(4096,), dtype=np.int64)
+    seeds_arr = meta["episode_seeds"]
+    n_done = writer.n_episodes
+    if seeds_arr.shape[0] > n_done:  # killed between writing the seed and the episode
+        seeds_arr.resize(n_done)
+    if n_done > episodes:
+        raise DynamoError(f"{writer.tmp}: a partial collection already holds {n_done} > {episodes} episodes; "
+                          "ask for at least that many or remove it")
+    next_i = (int(seeds_arr[n_done - 1]) - candidate_seed(seed, 0) + 1) if n_done else 0
+
+    bar = _progress(episodes, n_done, env_name, enabled=progress)
+    tried = failed = 0
+    try:
+        for ep in _episodes_in_order(spec.module, seed, next_i, image_size, workers, max_candidates - next_i,
+                                     lambda: writer.n_episodes < episodes):
+            tried += 1
+            if not ep["success"]:
+                failed += 1
+                bar.set_postfix(failed=failed, tried=tried)
+                continue
+            bar.set_postfix(failed=failed, tried=tried, refresh=False)
+            seeds_arr.append(np.array([ep["metrics"]["seed"]], dtype=np.int64))
+            writer.add_episode(frames=ep["frames"], state=ep.get("state"), action=ep.get("action"))
+            bar.update(1)
+            if on_episode is not None:
+                on_episode(writer.n_episodes, ep)
+            if writer.n_episodes >= episodes:
+                break
+    finally:
+        bar.close()
+    if writer.n_episodes < episodes:
+        raise DynamoError(f"{env_name}: only {writer.n_episodes}/{episodes} successful episodes in "
+                          f"{max_candidates} seeds; the partial store {writer.tmp} is kept (rerun to resume)")
+    return writer.commit()
+
+
+def _episodes_in_order(module: str, seed: int, start: int, image_size: int, workers: int, budget: int, wanted):
+    """Yield expert episodes for candidates start, start+1, ... in order; up to ``budget`` candidates."""
+    seeds = (candidate_seed(seed, i) for i in range(start, start + max(budget, 0)))
+    if workers == 1:
+        for s in seeds:
+            if not wanted():
+                return
+            yield _episode(module, s, image_size)
+        return
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
+        window = deque()
+        try:
+            for s in seeds:  # keep 2 candidates per worker in flight, consume in seed order
+                window.append(pool.submit(_episode, module, s, image_size))
+                if len(window) >= 2 * workers:
+                    yield window.popleft().result()
+                    if not wanted():
+                        return
+            while window:
+                yield window.popleft().result()
+                if not wanted():
+                    return
+        finally:
+            for f in window:
+                f.cancel()
+
+
+def _check_existing(out: Path, attrs: dict) -> None:
+    try:
+        old = EpisodeStore(out).attrs
+    except DynamoError:
+        raise DynamoError(f"{out}: exists and is not a dataset from `dynamo collect`; choose another --out") from None
+    old = {k: v for k, v in old.items() if k in attrs}
+    if old != attrs:
+        diff = ", ".join(f"{k}={old.get(k)!r}, not {attrs[k]!r}" for k in attrs if old.get(k) != attrs[k])
+        raise DynamoError(f"{out}: holds a different dataset ({diff}); choose another --out or remove it")
+
+
+def _progress(total: int, initial: int, desc: str, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc=f"collect {desc}", unit="ep", disable=not enabled, dynamic_ncols=True)

@@ -1,0 +1,1 @@
+"""Scripted experts: oracles that read the simulator's state to make demonstrations."""

@@ -1,0 +1,166 @@
+"""The rollout harness: any policy, any registered env, N seeded episodes in parallel, the benchmark's metric.
+
+A *policy* is an object with ``reset()`` and ``act(obs) -> action`` (obs is the env's dict,
+``{"pixels": (V, H, W, 3) uint8, "state": ...}``). It may also define ``bind_env(env)``, called once with the
+worker's env before the first episode (scripted oracles and random policies read the env; learned
+policies must not). Each worker builds its own policy with ``policy_factory()``, which must be picklable
+when ``workers > 1`` (a top-level function, a class, or ``functools.partial`` of one).
+
+Seeds: episode i of an evaluation with seed S runs env seed ``EVAL_SEED_BASE + S * SEED_STRIDE + i``
+(10**9 + ...), disjoint from the collector's training seeds ``K * SEED_STRIDE + i`` (see dynamo.data.collect).
+Before each episode the env's action space is seeded with the episode seed (random policies use it).
+
+Metrics come from the env module: ``episode_metrics(infos)`` per episode (Push-T: final / max coverage,
+success) and ``aggregate_metrics`` for the summary (Push-T: final_coverage_mean, the paper's number,
+max_coverage_mean, success_rate, episodes).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from dynamo import DynamoError
+from dynamo.data.collect import EVAL_SEED_BASE, SEED_STRIDE
+from dynamo.envs import base as envs
+from dynamo.utils import write_json
+
+
+def eval_seed(seed: int, i: int) -> int:
+    return EVAL_SEED_BASE + int(seed) * SEED_STRIDE + int(i)
+
+
+# ---- reference policies --------------------------------------------------------------------------
+class RandomPolicy:
+    """Uniform samples from the env's action space (seeded per episode by the harness)."""
+
+    def bind_env(self, env):
+        self.space = env.action_space
+
+    def reset(self):
+        pass
+
+    def act(self, obs):
+        return self.space.sample()
+
+
+class ExpertPolicy:
+    """The env's scripted expert (``make_expert``), as a policy: it reads the env's simulator state."""
+
+    def __init__(self, env_name: str):
+        self.env_name = env_name
+        self.expert = None
+
+    def bind_env(self, env):
+        self.expert = envs.make_expert(self.env_name, env)
+
+    def reset(self):
+        self.expert.reset()
+
+    def act(self, obs):
+        return self.expert.act(obs)
+
+
+# ---- one episode ---------------------------------------------------------------------------------
+def run_episode(env, policy, env_name: str, seed: int, max_steps: int, record: bool = False):
+    """Roll ``policy`` out from ``env.reset(seed)``; (metrics + seed + steps, frames (T+1, V, H, W, 3) or None)."""
+    obs, _ = env.reset(seed=int(seed))
+    env.action_space.seed(int(seed))
+    policy.reset()
+    frames = [obs["pixels"]] if record else None
+    infos = []
+    for _ in range(max_steps):
+        action = np.asarray(policy.act(obs), dtype=np.float32)
+        obs, _, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        if record:
+            frames.append(obs["pixels"])
+        if terminated or truncated:
+            break
+    metrics = envs.episode_metrics(env_name, infos)
+    return {"seed": int(seed), "steps": len(infos), **metrics}, (np.stack(frames) if record else None)
+
+
+# ---- workers -------------------------------------------------------------------------------------
+_WORKER: dict = {}
+
+
+def _init_worker(env_name: str, policy_factory: Callable, image_size: int, max_steps: int, video_dir, fps: int):
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    env = envs.make_env(env_name, image_size=image_size)
+    policy = policy_factory()
+    if hasattr(policy, "bind_env"):
+        policy.bind_env(env)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+    _WORKER.update(env=env, policy=policy, env_name=env_name, max_steps=max_steps, video_dir=video_dir, fps=fps)
+
+
+def _run_indexed(job: tuple[int, int, bool]) -> dict:
+    i, seed, record = job
+    w = _WORKER
+    t0 = time.perf_counter()
+    ep, frames = run_episode(w["env"], w["policy"], w["env_name"], seed, w["max_steps"], record)
+    ep = {"index": i, **ep, "seconds": round(time.perf_counter() - t0, 3)}
+    if frames is not None:
+        from dynamo.eval.video import write_video
+
+        path = write_video(Path(w["video_dir"]) / f"episode_{i:03d}_seed{seed}.mp4", frames, fps=w["fps"])
+        ep["video"] = str(path)
+    return ep
+
+
+def evaluate(env_name: str, policy_factory: Callable, episodes: int, seed: int = 0, workers: int = 1,
+             image_size: int = 96, video_dir=None, n_videos: int = 4, max_steps: int | None = None,
+             out=None, progress: bool = True, fps: int = 10) -> dict:
+    """Run ``episodes`` seeded episodes; returns {"summary": aggregate + timing, "episodes": [per episode]}.
+
+    Videos of the first ``n_videos`` episodes go to ``video_dir`` (views side by side); ``out`` (a .json
+    path) receives the whole result. ``max_steps`` defaults to the env's registered limit.
+    """
+    spec = envs.get_spec(env_name)
+    if int(episodes) <= 0:
+        raise DynamoError(f"--episodes must be positive, got {episodes}")
+    if int(workers) <= 0:
+        raise DynamoError(f"--workers must be positive, got {workers}")
+    max_steps = int(max_steps or spec.max_steps)
+    record_n = min(int(n_videos), int(episodes)) if video_dir is not None else 0
+    jobs = [(i, eval_seed(seed, i), i < record_n) for i in range(int(episodes))]
+    init = (env_name, policy_factory, int(image_size), max_steps, None if video_dir is None else str(video_dir), fps)
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(jobs), desc=f"eval {env_name}", unit="ep", disable=not progress, dynamic_ncols=True)
+    results = []
+    try:
+        if workers == 1 or len(jobs) == 1:
+            _init_worker(*init)
+            for j in jobs:
+                results.append(_run_indexed(j))
+                bar.update(1)
+        else:
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx, initializer=_init_worker,
+                                     initargs=init) as pool:
+                for r in pool.map(_run_indexed, jobs):  # in episode order
+                    results.append(r)
+                    bar.update(1)
+    finally:
+        bar.close()
+        _WORKER.clear()
+    wall = time.perf_counter() - t0
+    summary = envs.aggregate_metrics(env_name, results)
+    steps = int(sum(r["steps"] for r in results))
+    summary.update({"env": env_name, "seed": int(seed), "first_env_seed": jobs[0][1], "steps": steps,
+                    "seconds": round(wall, 2), "env_steps_per_s": round(steps / max(wall, 1e-9), 1)})
+    result = {"summary": summary, "episodes": results}
+    if out is not None:
+        write_json(out, result)
+    return result
