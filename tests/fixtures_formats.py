@@ -104,7 +104,7 @@ FPS = 10
 CAMS = ["observation.images.top", "observation.images.wrist"]
 
 
-def make_lerobot_v21(root, lengths=(12, 9, 15), image_dtype="video", seed=0) -> list[dict]:
+def make_lerobot_v21(root, lengths=(12, 9, 15), image_dtype="video", seed=0, codec="libx264") -> list[dict]:
     """LeRobot v2.1: data/chunk-000/episode_000000.parquet, videos/chunk-000/<key>/episode_000000.mp4."""
     import pyarrow.parquet as pq
 
@@ -131,11 +131,12 @@ def make_lerobot_v21(root, lengths=(12, 9, 15), image_dtype="video", seed=0) -> 
         index += len(ep["action"])
         if image_dtype == "video":
             for v, c in enumerate(CAMS):
-                write_mp4(root / info["video_path"].format(episode_chunk=0, video_key=c, episode_index=e), ep["frames"][:, v], FPS)
+                write_mp4(root / info["video_path"].format(episode_chunk=0, video_key=c, episode_index=e), ep["frames"][:, v], FPS, codec)
     return eps
 
 
-def make_lerobot_v30(root, lengths=(12, 9, 15), files=((0, 1), (2,)), image_dtype="video", seed=1) -> list[dict]:
+def make_lerobot_v30(root, lengths=(12, 9, 15), files=((0, 1), (2,)), image_dtype="video", seed=1,
+                     codec="libx264") -> list[dict]:
     """LeRobot v3.0: episodes packed into data/chunk-000/file-<k>.parquet and videos/<key>/chunk-000/file-<k>.mp4,
     ``files`` lists which episodes share a file; offsets in meta/episodes/chunk-000/file-000.parquet."""
     import pyarrow as pa
@@ -179,7 +180,7 @@ def make_lerobot_v30(root, lengths=(12, 9, 15), files=((0, 1), (2,)), image_dtyp
         if image_dtype == "video":
             for v, c in enumerate(CAMS):
                 frames = np.concatenate([eps[e]["frames"][:, v] for e in members])
-                write_mp4(root / info["video_path"].format(video_key=c, chunk_index=0, file_index=k), frames, FPS)
+                write_mp4(root / info["video_path"].format(video_key=c, chunk_index=0, file_index=k), frames, FPS, codec)
         index += sum(lengths[e] for e in members)
     pq.write_table(pa.Table.from_pylist(meta), root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
     return eps

@@ -100,12 +100,13 @@ def validate(src) -> dict:
     """Check that ``src`` opens as an EpisodeStore as it is (no copy) and reads; return a summary."""
     from dynamo.data.store import EpisodeStore
 
-    store = EpisodeStore(src)
-    for k in store.views:
-        dt = store.data[k].dtype
-        if dt != np.uint8:
-            raise DynamoError(f"{src}/data/{k}: images are {dt}, the store reads uint8; "
+    root, data, _ = _open_group(Path(src))
+    views = root.attrs.get("views") or (["img"] if "img" in data else image_arrays(data))
+    for k in views:
+        if k in data and data[k].dtype != np.uint8:
+            raise DynamoError(f"{src}/data/{k}: images are {data[k].dtype}, the store reads uint8; "
                               f"copy it with `dynamo import zarr {src} --out NEW` (converts to uint8)")
+    store = EpisodeStore(src)
     try:
         for e in {0, store.n_episodes - 1}:
             s, t = int(store.episode_starts[e]), int(store.episode_ends[e])
