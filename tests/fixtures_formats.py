@@ -15,8 +15,9 @@ import numpy as np
 H, W = 32, 48  # even sizes: yuv420p video needs them
 
 
-def smooth_frames(T: int, seed: int, h: int = H, w: int = W) -> np.ndarray:
+def smooth_frames(T: int, seed: int, h: int | None = None, w: int | None = None) -> np.ndarray:
     """(T, h, w, 3) uint8 smooth colour gradients drifting over time (codec-friendly, distinct per frame)."""
+    h, w = h or H, w or W
     rng = np.random.default_rng(seed)
     yy, xx = np.meshgrid(np.linspace(0, 1, h), np.linspace(0, 1, w), indexing="ij")
     phase = rng.uniform(0, 2 * np.pi, size=3)
@@ -28,7 +29,7 @@ def smooth_frames(T: int, seed: int, h: int = H, w: int = W) -> np.ndarray:
     return out
 
 
-def make_episodes(lengths, n_views=2, da=3, ds=5, seed=0, h=H, w=W) -> list[dict]:
+def make_episodes(lengths, n_views=2, da=3, ds=5, seed=0, h=None, w=None) -> list[dict]:
     eps = []
     for e, T in enumerate(lengths):
         rng = np.random.default_rng(seed * 1000 + e)
@@ -68,7 +69,8 @@ def _png(img: np.ndarray) -> bytes:
     return b.getvalue()
 
 
-def _features(cams, da, ds, fps, image_dtype, h=H, w=W):
+def _features(cams, da, ds, fps, image_dtype):
+    h, w = H, W
     f = {c: {"dtype": image_dtype, "shape": [h, w, 3], "names": ["height", "width", "channels"]} for c in cams}
     f["action"] = {"dtype": "float32", "shape": [da], "names": [f"a{i}" for i in range(da)]}
     f["observation.state"] = {"dtype": "float32", "shape": [ds], "names": [f"s{i}" for i in range(ds)]}
@@ -221,7 +223,7 @@ def make_minari(root, lengths=(8, 11), seed=3) -> list[dict]:
             g = f.create_group(f"episode_{e}")
             g.attrs["id"] = e
             T = len(ep["action"])
-            last = smooth_frames(1, 999 + e)
+            last = smooth_frames(1, 999 + e, *ep["frames"].shape[2:4])
             g["observations/pixels"] = np.concatenate([ep["frames"][:, 0], last])
             g["observations/agent_pos"] = np.concatenate([ep["state"], np.zeros((1, ep["state"].shape[1]), np.float32)])
             g["actions"] = ep["action"]
@@ -286,7 +288,7 @@ def make_dp_zarr(path, lengths=(10, 6, 9), keys=("camera_0", "camera_1"), float_
     data = root.create_group("data")
     for v, k in enumerate(keys):
         x = np.concatenate([ep["frames"][:, v] for ep in eps])
-        data.array(k, x.astype(np.float32) if float_img else x, chunks=(8, H, W, 3))
+        data.array(k, x.astype(np.float32) if float_img else x, chunks=(8, *x.shape[1:]))
     data.array("action", np.concatenate([ep["action"] for ep in eps]))
     data.array("robot_eef_pose", np.concatenate([ep["state"] for ep in eps]))
     data.array("timestamp", np.arange(int(sum(lengths)), dtype=np.float64) / 10)

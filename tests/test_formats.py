@@ -265,3 +265,18 @@ def test_cli_error_is_one_line_exit_2(root, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "meta/info.json: missing" in err
     assert nothing_left(root / "nowhere.out")
+
+
+def test_hdf5_without_images_or_unknown_layout(root):
+    import h5py
+
+    p = root / "states_only.hdf5"
+    with h5py.File(p, "w") as f:  # D4RL locomotion: state observations only
+        f["observations"] = np.zeros((10, 17), np.float32)
+        f["actions"] = np.zeros((10, 6), np.float32)
+        f["terminals"] = np.zeros(10, bool)
+    _fails("hdf5", p, root / "so.out", r"states_only\.hdf5.*no image observations")
+    q = root / "odd.hdf5"
+    with h5py.File(q, "w") as f:
+        f["foo"] = np.zeros(3)
+    _fails("hdf5", q, root / "odd.out", r"odd\.hdf5: unknown HDF5 layout")

@@ -19,8 +19,10 @@ from dynamo import DynamoError
 def add_parser(sub):
     from dynamo.data.formats import FORMATS
 
+    import argparse
+
     p = sub.add_parser("import", help="convert a LeRobot / zarr / HDF5 / video-folder dataset into an episode store",
-                       description=__doc__.split("\n\n")[0])
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("format", choices=list(FORMATS), help="source layout")
     p.add_argument("src", help="source dataset (folder or file)")
     p.add_argument("--out", help="output store folder (required except for `zarr`, which then only validates)")

@@ -34,7 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from dynamo import DynamoError
-from dynamo.data.formats._common import Episode, as_rows, concat_rows, decode_image_bytes, split_keys, to_uint8_rgb
+from dynamo.data.formats._common import (
+    Episode, as_rows, concat_rows, decode_image_bytes, read_image_file, split_keys, to_uint8_rgb,
+)
 from dynamo.data.formats.video import read_video_at
 
 CAMERA_DTYPES = ("video", "image")
@@ -92,10 +94,10 @@ class LeRobotSource:
 
         all_cams = [k for k, f in self.features.items() if f.get("dtype") in CAMERA_DTYPES]
         want = split_keys(cameras)
-        if want is None:
-            if not all_cams:
+        if want is None:  # default: every RGB camera (depth maps only when named with --cameras)
+            self.cameras = [k for k in all_cams if not (self.features[k].get("info") or {}).get("video.is_depth_map")]
+            if not self.cameras:
                 raise DynamoError(f"{info_path}: features has no camera (no feature of dtype video or image)")
-            self.cameras = all_cams
         else:
             self.cameras = [self._camera_key(c, all_cams) for c in want]
         if any(self.features[c]["dtype"] == "video" for c in self.cameras) and "video_path" not in self.info:
@@ -223,8 +225,6 @@ class LeRobotSource:
                         continue
                     p = v.get("path")
                     if p and (self.root / p).exists():
-                        from dynamo.data.formats._common import read_image_file
-
                         out.append(read_image_file(self.root / p, f"{where} row {i}"))
                         continue
                     raise DynamoError(f"{where} row {i}: image has neither bytes nor a readable path ({p!r})")
