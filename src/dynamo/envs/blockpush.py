@@ -1,0 +1,503 @@
+"""Block Pushing (Florence et al. 2022, multimodal variant; DynaMo appendix A.2) on pybullet.
+
+An xArm6 (``pybullet_data/xarm/xarm6_robot.urdf``) holds a cylinder pusher at a fixed height; its joints
+follow inverse kinematics under position control. The action is a 2-D end-effector translation
+``(dx, dy)`` in metres per step at 10 Hz, clipped to ``[-max_delta, max_delta]``, added to the effector's
+*target* (not its measured position), and the target is clipped to the workspace. Two 3.8 cm cubes (red,
+green) start in the near half of the table, two flat target squares (red, green) sit side by side in the far
+half. The task: push both blocks into targets (same- or opposite-coloured). A block counts as in a target when
+its centre is within ``goal_tolerance`` (0.05 m) of the target's centre; two blocks cannot share one target.
+
+Observation ``{"pixels": (2, H, W, 3) uint8, "state": (12,) float32}``, with state laid out as::
+
+    [effector x, y,  red x, y, yaw,  green x, y, yaw,  red target x, y,  green target x, y]
+
+(yaw of a cube modulo pi/2, its symmetry). Pixels come from two fixed cameras rendered offscreen with
+pybullet's TinyRenderer (CPU). ``info["blocks_in_target"]`` (0, 1 or 2) is reported every step; the episode
+terminates when it reaches 2 and is truncated at 350 steps.
+
+The scripted oracle (``make_expert``) pushes each block from behind toward its target, approaching via
+waypoints that circle around blocks. Its *mode* -- which block first, same- or opposite-coloured targets --
+is one of ``MODES``; ``expert_episode(seed)`` uses ``MODES[seed % 4]`` so consecutive seeds are balanced.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from dynamo import DynamoError
+
+BLOCKS = ("red", "green")
+COLORS = {"red": (0.85, 0.15, 0.15, 1.0), "green": (0.15, 0.7, 0.2, 1.0)}
+MODES = (  # (first block, target pairing)
+    ("red", "same"), ("red", "opposite"), ("green", "same"), ("green", "opposite"),
+)
+
+BLOCK_SIZE = 0.038            # cube side (m)
+TARGET_SIZE = 0.08            # flat target square side (m)
+PUSHER_RADIUS = 0.0125
+PUSHER_LENGTH = 0.10
+PUSHER_TIP_Z = 0.012          # height of the pusher's lower end above the table
+WORKSPACE = np.array([[0.15, -0.5], [0.70, 0.5]])  # effector xy bounds (min row, max row)
+EFFECTOR_START = np.array([0.3, -0.4])
+STATE_DIM = 12
+
+# Two fixed cameras: (eye, look-at). View 0 looks at the table from the robot's front (as in Florence et
+# al.), view 1 from beyond the targets, back toward the robot.
+CAMERAS = (
+    ((0.95, -0.08, 0.62), (0.36, -0.08, 0.0)),
+    ((0.40, 0.80, 0.95), (0.40, -0.12, 0.0)),
+)
+CAMERA_FOV = 50.0
+TABLE_RGBA = (0.55, 0.5, 0.45, 1.0)
+ARM_RGBA = "0.85 0.85 0.85 1.0"
+
+
+def _arm_urdf(light: bool) -> str:
+    """Path of the xArm6 URDF (white variant). ``light``: a copy, cached in the temp folder, whose visual
+    meshes are the convex collision meshes (~3k instead of ~50k triangles)."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    import pybullet_data
+
+    src = Path(pybullet_data.getDataPath(), "xarm", "xarm6_robot_white.urdf")
+    if not src.exists():
+        raise DynamoError(f"{src}: missing (pybullet_data without the xArm6 model; pip install -U pybullet)")
+    text = src.read_text()
+    if light:
+        text = re.sub(r"meshes/xarm6/visual/(\w+)\.stl", r"meshes/xarm6/collision/\1_vhacd.obj", text)
+    text = text.replace("package://xarm_description", str(src.parent / "xarm_description"))
+    text = re.sub(r'(<material name="White">\s*<color rgba=")[^"]*', r"\g<1>" + ARM_RGBA, text)
+    out = Path(tempfile.gettempdir(), "dynamo_blockpush", f"xarm6_{'light' if light else 'full'}_{hashlib.md5(text.encode()).hexdigest()[:8]}.urdf")
+    if not out.exists():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.{os.getpid()}")
+        tmp.write_text(text)
+        os.replace(tmp, out)
+    return str(out)
+
+
+@dataclass
+class BlockPushConfig:
+    image_size: int = 96
+    max_steps: int = 350
+    control_hz: float = 10.0
+    sim_hz: float = 240.0
+    max_delta: float = 0.03       # metres per step (0.3 m/s)
+    goal_tolerance: float = 0.05
+    render: bool = True           # False: pixels are zeros (fast state-only rollouts)
+    light_arm: bool = True        # draw the arm with its low-poly collision meshes (TinyRenderer is ~8x faster)
+
+
+def _yaw(quat) -> float:
+    x, y, z, w = quat
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def blocks_in_target(blocks_xy: np.ndarray, targets_xy: np.ndarray, tol: float) -> int:
+    """Largest number of blocks placed in distinct targets. blocks_xy, targets_xy: (2, 2)."""
+    near = (np.linalg.norm(blocks_xy[:, None] - targets_xy[None], axis=-1) < tol).astype(int)  # (block, target)
+    return int(max(near[0, 0] + near[1, 1], near[0, 1] + near[1, 0]))
+
+
+class BlockPushEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, cfg: BlockPushConfig | None = None, seed: int | None = None):
+        import pybullet
+        import pybullet_data
+        from pybullet_utils import bullet_client
+
+        self.cfg = cfg = cfg or BlockPushConfig()
+        self.pb = pybullet
+        self.sim = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self.sim.setAdditionalSearchPath(pybullet_data.getDataPath())
+        self.substeps = int(round(cfg.sim_hz / cfg.control_hz))
+        s = cfg.image_size
+        self.action_space = gym.spaces.Box(-cfg.max_delta, cfg.max_delta, shape=(2,), dtype=np.float32)
+        self.observation_space = gym.spaces.Dict({
+            "pixels": gym.spaces.Box(0, 255, shape=(len(CAMERAS), s, s, 3), dtype=np.uint8),
+            "state": gym.spaces.Box(-np.inf, np.inf, shape=(STATE_DIM,), dtype=np.float32),
+        })
+        self._build_scene()
+        self._rng = np.random.default_rng(seed)
+        self._t = 0
+
+    # ---- scene --------------------------------------------------------------------------------
+    def _build_scene(self):
+        sim, pb = self.sim, self.pb
+        sim.setTimeStep(1.0 / self.cfg.sim_hz)
+        sim.setGravity(0, 0, -9.8)
+        # table: a collision plane under a flat grey visual slab
+        self.plane = sim.createMultiBody(0, sim.createCollisionShape(pb.GEOM_PLANE),
+                                         sim.createVisualShape(pb.GEOM_BOX, halfExtents=[3.0, 3.0, 0.001], rgbaColor=TABLE_RGBA),
+                                         basePosition=[0, 0, -0.001])
+        self.arm = sim.loadURDF(_arm_urdf(self.cfg.light_arm), useFixedBase=True)
+        self.joints = [j for j in range(sim.getNumJoints(self.arm)) if sim.getJointInfo(self.arm, j)[2] == pb.JOINT_REVOLUTE]
+        self.ee_link = self.joints[-1]
+        info = [sim.getJointInfo(self.arm, j) for j in self.joints]
+        self.lower = [i[8] for i in info]
+        self.upper = [i[9] for i in info]
+        self.ranges = [u - l for l, u in zip(self.lower, self.upper)]
+        self.down = sim.getQuaternionFromEuler([math.pi, 0, 0])      # flange pointing at the table
+        self.flange_z = PUSHER_TIP_Z + PUSHER_LENGTH
+        # pusher: a cylinder hanging below the flange, welded to it
+        col = sim.createCollisionShape(pb.GEOM_CYLINDER, radius=PUSHER_RADIUS, height=PUSHER_LENGTH)
+        vis = sim.createVisualShape(pb.GEOM_CYLINDER, radius=PUSHER_RADIUS, length=PUSHER_LENGTH, rgbaColor=(0.9, 0.9, 0.9, 1))
+        self.pusher = sim.createMultiBody(0.2, col, vis, basePosition=[*EFFECTOR_START, PUSHER_TIP_Z + PUSHER_LENGTH / 2])
+        for j in [-1, *range(sim.getNumJoints(self.arm))]:
+            sim.setCollisionFilterPair(self.arm, self.pusher, j, -1, 0)
+        # blocks and targets
+        h = BLOCK_SIZE / 2
+        bcol = sim.createCollisionShape(pb.GEOM_BOX, halfExtents=[h, h, h])
+        self.blocks = []
+        for name in BLOCKS:
+            bvis = sim.createVisualShape(pb.GEOM_BOX, halfExtents=[h, h, h], rgbaColor=COLORS[name])
+            b = sim.createMultiBody(0.05, bcol, bvis, basePosition=[0.4, 0, h])
+            sim.changeDynamics(b, -1, lateralFriction=0.5, spinningFriction=0.001, rollingFriction=0.0)
+            self.blocks.append(b)
+        self.targets = []
+        for name in BLOCKS:
+            r, g, bl, _ = COLORS[name]
+            tvis = sim.createVisualShape(pb.GEOM_BOX, halfExtents=[TARGET_SIZE / 2, TARGET_SIZE / 2, 0.001],
+                                         rgbaColor=(0.5 + r / 2, 0.5 + g / 2, 0.5 + bl / 2, 1))
+            self.targets.append(sim.createMultiBody(0, -1, tvis, basePosition=[0.4, 0.2, 0.0005]))
+        sim.changeDynamics(self.plane, -1, lateralFriction=0.5)
+        self.rest = self._ik(EFFECTOR_START, iters=200, rest=None)
+        self._set_joints(self.rest)
+        # weld the pusher to the flange (constraint frames are relative to the link's centre of mass)
+        com_pos, com_orn = sim.getLinkState(self.arm, self.ee_link, computeForwardKinematics=True)[:2]
+        p_pos, p_orn = sim.getBasePositionAndOrientation(self.pusher)
+        inv_pos, inv_orn = sim.invertTransform(com_pos, com_orn)
+        rel_pos, rel_orn = sim.multiplyTransforms(inv_pos, inv_orn, p_pos, p_orn)
+        self.weld = sim.createConstraint(self.arm, self.ee_link, self.pusher, -1, pb.JOINT_FIXED, [0, 0, 0],
+                                         rel_pos, [0, 0, 0], parentFrameOrientation=rel_orn)
+        sim.changeConstraint(self.weld, maxForce=2000)
+        self._init_state = sim.saveState()
+        # cameras
+        s = self.cfg.image_size
+        self.views = [sim.computeViewMatrix(eye, at, [0, 0, 1]) for eye, at in CAMERAS]
+        self.proj = sim.computeProjectionMatrixFOV(CAMERA_FOV, 1.0, 0.05, 4.0)
+
+    def _ik(self, xy, iters=20, rest="default"):
+        rest = self.rest if rest == "default" else rest
+        kw = {} if rest is None else dict(lowerLimits=self.lower, upperLimits=self.upper, jointRanges=self.ranges, restPoses=list(rest))
+        q = self.sim.calculateInverseKinematics(self.arm, self.ee_link, [xy[0], xy[1], self.flange_z], self.down,
+                                                maxNumIterations=iters, residualThreshold=1e-5, **kw)
+        return np.asarray(q[: len(self.joints)])
+
+    def _set_joints(self, q):
+        for j, v in zip(self.joints, q):
+            self.sim.resetJointState(self.arm, j, v)
+        pos, orn = self.sim.getLinkState(self.arm, self.ee_link, computeForwardKinematics=True)[4:6]
+        tip = self.sim.multiplyTransforms(pos, orn, [0, 0, PUSHER_LENGTH / 2], [0, 0, 0, 1])
+        self.sim.resetBasePositionAndOrientation(self.pusher, tip[0], tip[1])
+
+    # ---- gymnasium API ------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        sim, rng = self.sim, self._rng
+        sim.restoreState(self._init_state)
+        self.effector_target = EFFECTOR_START.copy()
+        # blocks: near half, at least 0.1 m apart, random yaw (Florence et al.'s multimodal ranges)
+        while True:
+            bxy = np.stack([[0.4 + rng.uniform(-0.1, 0.1), -0.2 + rng.uniform(-0.15, 0.15)] for _ in range(2)])
+            if np.linalg.norm(bxy[0] - bxy[1]) > 0.1:
+                break
+        for b, xy in zip(self.blocks, bxy):
+            q = sim.getQuaternionFromEuler([0, 0, rng.uniform(0, math.pi)])
+            sim.resetBasePositionAndOrientation(b, [xy[0], xy[1], BLOCK_SIZE / 2], q)
+        # targets: side by side in the far half, which colour is left drawn at random, small jitter
+        side = rng.choice([-1.0, 1.0])
+        for i, t in enumerate(self.targets):
+            sgn = side if i == 0 else -side
+            xy = [0.4 + sgn * 0.12 + rng.uniform(-0.005, 0.005), 0.2 + rng.uniform(-0.0075, 0.0075)]
+            q = sim.getQuaternionFromEuler([0, 0, rng.uniform(-math.pi / 30, math.pi / 30)])
+            sim.resetBasePositionAndOrientation(t, [*xy, 0.0005], q)
+        self.target_xy = np.array([sim.getBasePositionAndOrientation(t)[0][:2] for t in self.targets])
+        self._set_joints(self.rest)
+        self._commanded = self.effector_target.copy()
+        self._drive(self.effector_target, steps=self.substeps)
+        self._t = 0
+        obs = self._obs()
+        return obs, self._info()
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -self.cfg.max_delta, self.cfg.max_delta)
+        self.effector_target = np.clip(self.effector_target + a, WORKSPACE[0], WORKSPACE[1])
+        self._drive(self.effector_target, steps=self.substeps)
+        self._t += 1
+        info = self._info()
+        terminated = info["blocks_in_target"] == 2
+        truncated = self._t >= self.cfg.max_steps and not terminated
+        return self._obs(), float(info["blocks_in_target"]) / 2, terminated, truncated, info
+
+    def _drive(self, xy, steps):
+        """Move the flange from the last commanded point to xy along a straight line, at constant speed over
+        the control period: IK and joint position targets (with matching velocities) at every physics step."""
+        start = self._commanded
+        q_prev = self._ik(start)
+        n = len(self.joints)
+        for k in range(1, steps + 1):
+            q = self._ik(start + (xy - start) * (k / steps))
+            self.sim.setJointMotorControlArray(self.arm, self.joints, self.pb.POSITION_CONTROL, targetPositions=q,
+                                               targetVelocities=(q - q_prev) * self.cfg.sim_hz, forces=[200.0] * n,
+                                               positionGains=[0.2] * n, velocityGains=[1.0] * n)
+            q_prev = q
+            self.sim.stepSimulation()
+        self._commanded = np.array(xy, dtype=np.float64)
+
+    # ---- observations -------------------------------------------------------------------------
+    def effector_xy(self) -> np.ndarray:
+        return np.array(self.sim.getBasePositionAndOrientation(self.pusher)[0][:2])
+
+    def block_poses(self) -> np.ndarray:
+        """(2, 3): x, y, yaw (mod pi/2) of the red and green block."""
+        out = []
+        for b in self.blocks:
+            pos, q = self.sim.getBasePositionAndOrientation(b)
+            out.append([pos[0], pos[1], _yaw(q) % (math.pi / 2)])
+        return np.array(out)
+
+    def state(self) -> np.ndarray:
+        return np.concatenate([self.effector_xy(), self.block_poses().ravel(), self.target_xy.ravel()]).astype(np.float32)
+
+    def render_views(self) -> np.ndarray:
+        """(V, H, W, 3) uint8 from the fixed cameras."""
+        s = self.cfg.image_size
+        out = np.empty((len(self.views), s, s, 3), dtype=np.uint8)
+        for v, view in enumerate(self.views):
+            img = self.sim.getCameraImage(s, s, view, self.proj, renderer=self.pb.ER_TINY_RENDERER,
+                                          flags=self.pb.ER_NO_SEGMENTATION_MASK, shadow=0)[2]
+            out[v] = np.asarray(img, dtype=np.uint8).reshape(s, s, 4)[..., :3]
+        return out
+
+    def render(self):
+        return np.concatenate(list(self.render_views()), axis=1)  # views side by side
+
+    def _obs(self) -> dict:
+        s = self.cfg.image_size
+        pixels = self.render_views() if self.cfg.render else np.zeros((len(self.views), s, s, 3), np.uint8)
+        return {"pixels": pixels, "state": self.state()}
+
+    def _info(self) -> dict:
+        bxy = self.block_poses()[:, :2]
+        return {"blocks_in_target": blocks_in_target(bxy, self.target_xy, self.cfg.goal_tolerance), "step": self._t}
+
+    def close(self):
+        if self.sim is not None:
+            self.sim.disconnect()
+            self.sim = None
+
+
+def make_env(image_size: int = 96, seed: int | None = None, **kw) -> BlockPushEnv:
+    return BlockPushEnv(BlockPushConfig(image_size=image_size, **kw), seed=seed)
+
+
+# ---- scripted oracle ------------------------------------------------------------------------------
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return v / n if n > 1e-9 else np.zeros_like(v)
+
+
+def _segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[float, float]:
+    """Distance from point c to segment ab, and the position (0..1) of the closest point along it."""
+    ab = b - a
+    t = float(np.clip(np.dot(c - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(a + t * ab - c)), t
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass
+class OracleConfig:
+    speed: float = 0.03           # m/step while travelling
+    push_speed: float = 0.02      # m/step while pushing (slows near the goal)
+    clearance: float = 0.06       # keep the pusher this far from block centres while travelling
+    contact: float = 0.036        # pusher-to-block-centre distance when pushing
+    pre_push: float = 0.075       # where the approach ends, behind the block
+    done_tol: float = 0.015       # a block is placed when this close to its target...
+    undone_tol: float = 0.035     # ...and needs pushing again if it drifts this far
+    via_clearance: float = 0.075  # a push path closer than this to the other block goes around it
+    via_offset: float = 0.095
+
+
+class PushOracle:
+    """Push each block from behind toward its target, in the order and pairing given by the mode.
+
+    Travel between pushes goes through waypoints on circles around the blocks (never through them); a push
+    whose straight path would hit the other block is split in two legs via a point beside that block.
+    """
+
+    def __init__(self, env: BlockPushEnv, cfg: OracleConfig | None = None, seed: int | None = None):
+        self.env = env.unwrapped if hasattr(env, "unwrapped") else env
+        self.cfg = cfg or OracleConfig()
+        self.rng = np.random.default_rng(seed)
+        self.reset()
+
+    def reset(self, mode: tuple[str, str] | None = None):
+        self.mode = tuple(mode) if mode is not None else MODES[int(self.rng.integers(len(MODES)))]
+        first, pairing = self.mode
+        if first not in BLOCKS or pairing not in ("same", "opposite"):
+            raise DynamoError(f"blockpush oracle: unknown mode {mode!r}; known: {MODES}")
+        order = [0, 1] if first == "red" else [1, 0]
+        self.plan = [(b, b if pairing == "same" else 1 - b) for b in order]   # (block, target) legs
+        self.placed = [False, False]
+        self.pushing = False
+        self.via: dict[int, np.ndarray | None] = {}
+
+    # geometry of the current situation
+    def _goal(self, b: int, bxy: np.ndarray, goal: np.ndarray, other: np.ndarray) -> np.ndarray:
+        """Where block b is pushed next: its target, or a via point beside the other block."""
+        c = self.cfg
+        if b not in self.via:
+            dist, t = _segment_distance(bxy, goal, other)
+            if dist < c.via_clearance and 0.0 < t < 1.0:
+                d = _unit(goal - bxy)
+                n = np.array([-d[1], d[0]])
+                side = np.sign(np.dot(bxy - other, n)) or (1.0 if other[0] > 0.4 else -1.0)
+                self.via[b] = other + side * c.via_offset * n
+            else:
+                self.via[b] = None
+        via = self.via[b]
+        if via is not None and np.linalg.norm(bxy - via) < 0.03:
+            self.via[b] = via = None
+        return goal if via is None else via
+
+    def _waypoint(self, e: np.ndarray, goal: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+        """Next point on a collision-free path from e to goal: goal itself, or a step around a block."""
+        R = self.cfg.clearance
+        hits = []
+        for cxy in blocks:
+            dist, t = _segment_distance(e, goal, cxy)
+            if dist < R and np.linalg.norm(goal - cxy) > 0.9 * R:
+                hits.append((t, cxy))
+        if not hits:
+            return goal
+        cxy = min(hits, key=lambda h: h[0])[1]
+        v = e - cxy
+        r = np.linalg.norm(v)
+        if r < 0.95 * R:                                  # too close: step straight out first
+            return cxy + _unit(v) * 1.15 * R
+        th_e, th_g = math.atan2(v[1], v[0]), math.atan2(*(goal - cxy)[::-1])
+        dth = _wrap(th_g - th_e)
+        th = th_e + math.copysign(min(abs(dth), math.pi / 4), dth)
+        return cxy + 1.15 * R * np.array([math.cos(th), math.sin(th)])
+
+    def _toward(self, point: np.ndarray, speed: float) -> np.ndarray:
+        """Action moving the effector target toward point by at most speed."""
+        delta = point - self.env.effector_target
+        n = np.linalg.norm(delta)
+        return delta if n <= speed else delta / n * speed
+
+    def act(self, obs=None) -> np.ndarray:
+        env, c = self.env, self.cfg
+        e, blocks, targets = env.effector_xy(), env.block_poses()[:, :2], env.target_xy
+        for i, (b, t) in enumerate(self.plan):
+            dist = np.linalg.norm(blocks[b] - targets[t])
+            if self.placed[i] and dist > c.undone_tol:
+                self.placed[i] = False
+            elif not self.placed[i] and dist < c.done_tol:
+                self.placed[i], self.pushing = True, False
+        todo = [i for i in range(len(self.plan)) if not self.placed[i]]
+        if not todo:                                       # both placed: back off and wait
+            return np.zeros(2, np.float32)
+        b, t = self.plan[todo[0]]
+        bxy, other = blocks[b], blocks[1 - b]
+        goal = self._goal(b, bxy, targets[t], other)
+        d = _unit(goal - bxy)
+        rel = e - bxy
+        behind, lateral = -float(np.dot(rel, d)), abs(float(d[0] * rel[1] - d[1] * rel[0]))
+        if self.pushing and (lateral > 0.015 or not 0.015 < behind < 0.07):
+            self.pushing = False                           # lost the block: approach again
+        if not self.pushing:
+            pre = bxy - c.pre_push * d
+            if np.linalg.norm(e - pre) < 0.012 or (lateral < 0.006 and c.contact - 0.01 < behind < c.pre_push + 0.01):
+                self.pushing = True
+            else:
+                wp = self._waypoint(e, pre, np.stack([bxy, other]))
+                return self._toward(wp, c.speed).astype(np.float32)
+        speed = float(np.clip(0.5 * np.linalg.norm(goal - bxy), 0.005, c.push_speed))
+        return self._toward(bxy - c.contact * d + speed * d, c.speed).astype(np.float32)
+
+
+def make_expert(env, seed: int | None = None) -> PushOracle:
+    return PushOracle(env, seed=seed)
+
+
+# ---- episodes and metrics -------------------------------------------------------------------------
+def mode_for_seed(seed: int) -> tuple[str, str]:
+    """Balanced modes over consecutive seeds: MODES[seed % 4]."""
+    return MODES[seed % len(MODES)]
+
+
+def rollout(env: BlockPushEnv, policy, seed: int, record: bool = True) -> dict:
+    """Run one episode; frames[t] is the observation action[t] was chosen from.
+
+    If the episode terminates (both blocks placed), the terminal observation is kept as a last frame with a
+    zero action, so the stored final state is the success state.
+    """
+    obs, info = env.reset(seed=seed)
+    frames, states, actions, infos = [], [], [], [info]
+    done = False
+    while not done:
+        a = np.asarray(policy(obs), dtype=np.float32).reshape(2)
+        if record:
+            frames.append(obs["pixels"])
+        states.append(obs["state"])
+        actions.append(a)
+        obs, _, terminated, truncated, info = env.step(a)
+        infos.append(info)
+        done = terminated or truncated
+    if terminated:
+        if record:
+            frames.append(obs["pixels"])
+        states.append(obs["state"])
+        actions.append(np.zeros(2, np.float32))
+    out = dict(state=np.stack(states), action=np.stack(actions), infos=infos, terminated=bool(terminated))
+    if record:
+        out["frames"] = np.stack(frames)
+    return out
+
+
+def expert_episode(seed: int, image_size: int = 96, env: BlockPushEnv | None = None) -> dict:
+    """One oracle demonstration: frames (T, 2, H, W, 3) uint8, state (T, 12), action (T, 2), success, mode, metrics."""
+    own = env is None
+    env = env or make_env(image_size=image_size)
+    try:
+        expert = make_expert(env)
+        expert.reset(mode=mode_for_seed(seed))
+        ep = rollout(env, expert.act, seed)
+    finally:
+        if own:
+            env.close()
+    metrics = episode_metrics(ep["infos"])
+    return dict(frames=ep["frames"], state=ep["state"], action=ep["action"], success=metrics["success"],
+                mode="-".join(expert.mode), metrics=metrics)
+
+
+def episode_metrics(infos: list[dict]) -> dict:
+    """Per-episode numbers from the per-step infos: final and best blocks in target, success, length."""
+    counts = [int(i["blocks_in_target"]) for i in infos] or [0]
+    return {"blocks_in_target": counts[-1], "max_blocks_in_target": max(counts), "success": counts[-1] == 2,
+            "steps": max(len(infos) - 1, 0)}
+
+
+def aggregate_metrics(per_episode: list[dict]) -> dict:
+    """What the paper reports: mean final blocks in target (0-2), plus fractions with >= 1 and with 2."""
+    n = len(per_episode)
+    b = np.array([m["blocks_in_target"] for m in per_episode], dtype=np.float64)
+    return {"blocks_in_target_mean": float(b.mean()) if n else 0.0, "p1": float((b >= 1).mean()) if n else 0.0,
+            "p2": float((b >= 2).mean()) if n else 0.0, "episodes": n}
