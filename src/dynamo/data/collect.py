@@ -99,7 +99,7 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
     tried = failed = 0
     try:
         for ep in _episodes_in_order(spec.module, seed, next_i, image_size, workers, max_candidates - next_i,
-                                     lambda: writer.n_episodes < episodes):
+                                     lambda: episodes - writer.n_episodes):
             tried += 1
             if not ep["success"]:
                 failed += 1
@@ -121,29 +121,34 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
     return writer.commit()
 
 
-def _episodes_in_order(module: str, seed: int, start: int, image_size: int, workers: int, budget: int, wanted):
-    """Yield expert episodes for candidates start, start+1, ... in order; up to ``budget`` candidates."""
-    seeds = (candidate_seed(seed, i) for i in range(start, start + max(budget, 0)))
+def _episodes_in_order(module: str, seed: int, start: int, image_size: int, workers: int, budget: int,
+                       need: Callable[[], int]):
+    """Yield expert episodes of candidates start, start+1, ... (at most ``budget``) in seed order.
+
+    With workers, up to 2 per worker run ahead, but never more than ``need()`` (episodes still wanted)."""
+    seeds = iter([candidate_seed(seed, i) for i in range(start, start + max(budget, 0))])
     if workers == 1:
         for s in seeds:
-            if not wanted():
+            if need() <= 0:
                 return
             yield _episode(module, s, image_size)
         return
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
-        window = deque()
-        try:
-            for s in seeds:  # keep 2 candidates per worker in flight, consume in seed order
+        window: deque = deque()
+
+        def top_up():
+            while len(window) < min(2 * workers, need()):
+                s = next(seeds, None)
+                if s is None:
+                    return
                 window.append(pool.submit(_episode, module, s, image_size))
-                if len(window) >= 2 * workers:
-                    yield window.popleft().result()
-                    if not wanted():
-                        return
+
+        try:
+            top_up()
             while window:
                 yield window.popleft().result()
-                if not wanted():
-                    return
+                top_up()
         finally:
             for f in window:
                 f.cancel()

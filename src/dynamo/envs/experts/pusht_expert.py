@@ -99,13 +99,18 @@ class Planner:
         b.angular_velocity = s[5]
 
     def step(self, tx: float, ty: float) -> None:
-        """One env step towards target (tx, ty): gym-pusht's PD control, in plain floats."""
+        """One env step towards target (tx, ty): gym-pusht's PD control, in plain floats. The agent is
+        kinematic, so its position integrates its velocity exactly (p += v dt): tracked here, not read back."""
         ag, space = self.sim.agent, self.sim.space
+        px, py = ag.position
+        vx, vy = ag.velocity
         for _ in range(SUBSTEPS):
-            px, py = ag.position
-            vx, vy = ag.velocity
-            ag.velocity = (vx + (KP * (tx - px) - KV * vx) * DT, vy + (KP * (ty - py) - KV * vy) * DT)
+            vx += (KP * (tx - px) - KV * vx) * DT
+            vy += (KP * (ty - py) - KV * vy) * DT
+            ag.velocity = (vx, vy)
             space.step(DT)
+            px += vx * DT
+            py += vy * DT
 
     def push_costs(self, s0: tuple, start: np.ndarray, d: np.ndarray, st: float, k: int) -> list[float]:
         """Costs after each of k push steps of st px along d, starting at rest at ``start``."""

@@ -1,0 +1,99 @@
+"""dynamo.eval.rollout / `dynamo eval`: policies, seeds, metrics, per-episode JSON, videos."""
+
+import functools
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gym_pusht")
+
+from dynamo import DynamoError  # noqa: E402
+from dynamo.cli import main  # noqa: E402
+from dynamo.data.collect import candidate_seed  # noqa: E402
+from dynamo.eval import rollout  # noqa: E402
+from dynamo.eval.video import tile_views, upscale, write_video  # noqa: E402
+
+PUSHT_KEYS = {"final_coverage_mean", "max_coverage_mean", "success_rate", "episodes"}
+
+
+class HoldPolicy:
+    """Stays where it is: a policy that only reads the observation (like a learned one)."""
+
+    def __init__(self):
+        self.resets = 0
+
+    def reset(self):
+        self.resets += 1
+
+    def act(self, obs):
+        assert obs["pixels"].shape == (1, 16, 16, 3) and obs["pixels"].dtype == np.uint8
+        return obs["state"][:2]
+
+
+def test_expert_succeeds_and_writes_videos_and_json(tmp_path):
+    res = rollout.evaluate("pusht", functools.partial(rollout.ExpertPolicy, "pusht"), 2, workers=1, image_size=32,
+                           video_dir=tmp_path / "v", n_videos=1, out=tmp_path / "r.json", progress=False)
+    s, eps = res["summary"], res["episodes"]
+    assert PUSHT_KEYS <= s.keys() and s["episodes"] == 2
+    assert s["success_rate"] == 1.0 and s["final_coverage_mean"] > 0.95
+    assert [e["seed"] for e in eps] == [rollout.eval_seed(0, 0), rollout.eval_seed(0, 1)]
+    assert all(e["final_coverage"] > 0.95 and e["max_coverage"] >= e["final_coverage"] and e["steps"] < 300 for e in eps)
+    assert "video" in eps[0] and "video" not in eps[1]
+    import imageio.v2 as imageio
+
+    frames = [f for f in imageio.get_reader(eps[0]["video"])]
+    assert len(frames) == eps[0]["steps"] + 1 and frames[0].shape[0] >= 256
+    saved = json.loads((tmp_path / "r.json").read_text())
+    assert saved["summary"]["episodes"] == 2 and len(saved["episodes"]) == 2
+
+
+def test_random_policy_in_two_workers_is_seeded_and_poor():
+    a = rollout.evaluate("pusht", rollout.RandomPolicy, 2, workers=2, image_size=16, max_steps=40, progress=False)
+    b = rollout.evaluate("pusht", rollout.RandomPolicy, 2, workers=1, image_size=16, max_steps=40, progress=False)
+    assert a["episodes"][0]["steps"] == 40 and a["summary"]["success_rate"] == 0.0
+    for ea, eb in zip(a["episodes"], b["episodes"]):
+        assert ea["final_coverage"] == eb["final_coverage"] and ea["max_coverage"] == eb["max_coverage"]
+
+
+def test_any_policy_object_runs_to_the_step_limit():
+    res = rollout.evaluate("pusht", HoldPolicy, 2, seed=5, image_size=16, max_steps=7, progress=False)
+    assert [e["steps"] for e in res["episodes"]] == [7, 7]
+    assert res["episodes"][0]["seed"] == rollout.eval_seed(5, 0)
+    # a policy that never moves leaves the block where it started: coverage constant
+    assert all(e["final_coverage"] == pytest.approx(e["max_coverage"]) for e in res["episodes"])
+
+
+def test_eval_seeds_never_overlap_collection_seeds():
+    collect_max = candidate_seed(9_999, 99_999)
+    assert rollout.eval_seed(0, 0) > collect_max
+
+
+def test_bad_input():
+    with pytest.raises(DynamoError, match="unknown environment"):
+        rollout.evaluate("nope", HoldPolicy, 1)
+    with pytest.raises(DynamoError, match="positive"):
+        rollout.evaluate("pusht", HoldPolicy, 0)
+
+
+def test_cli_eval_json_last_line(tmp_path, capsys):
+    rc = main(["eval", "--policy", "random", "--env", "pusht", "--episodes", "2", "--max-steps", "10",
+               "--image-size", "16", "--no-progress", "--json", "--video", str(tmp_path / "vid"), "--n-videos", "1"])
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert PUSHT_KEYS <= s.keys() and s["episodes"] == 2 and s["policy"] == "random"
+    assert (tmp_path / "vid" / "eval.json").exists() and len(s["videos"]) == 1
+    assert main(["eval", "--policy", str(tmp_path / "missing"), "--episodes", "1"]) == 2
+    assert "not a policy folder" in capsys.readouterr().err
+
+
+def test_video_tiles_views_side_by_side(tmp_path):
+    f = np.zeros((3, 2, 8, 8, 3), np.uint8)
+    f[:, 1] = 255
+    t = tile_views(f)
+    assert t.shape == (3, 8, 16, 3) and t[0, 0, 0, 0] == 0 and t[0, 0, 15, 0] == 255
+    assert upscale(t, 64).shape == (3, 64, 128, 3)
+    p = write_video(tmp_path / "a.mp4", f)
+    assert p.exists() and p.stat().st_size > 0
+    g = write_video(tmp_path / "b.gif", f)
+    assert g.suffix == ".gif" and g.exists()
