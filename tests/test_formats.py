@@ -218,7 +218,7 @@ def test_mismatched_lengths_hdf5(root):
 def test_mismatched_lengths_video_folder(root):
     F.make_video_folder(root / "rec_len", lengths=(4, 5))
     np.save(root / "rec_len" / "episode_1" / "states.npy", np.zeros((3, 5), np.float32))
-    _fails("video", root / "rec_len", root / "len.out", r"episode_1/states\.npy: states has 3 rows but camera 'front' has 5")
+    _fails("video", root / "rec_len", root / "len.out", r"episode_1/states\.npy: 3 rows but camera 'front' has 5 frames")
 
 
 def test_lerobot_video_shorter_than_table(root):
@@ -280,3 +280,36 @@ def test_hdf5_without_images_or_unknown_layout(root):
     with h5py.File(q, "w") as f:
         f["foo"] = np.zeros(3)
     _fails("hdf5", q, root / "odd.out", r"odd\.hdf5: unknown HDF5 layout")
+
+
+def test_video_folder_nested_tasks_arrays_and_state_files(root):
+    """The DynaMo LIBERO release's tree: SRC/<task>/<demo>/{<cam>.mp4, <cam>.npy frames, *.npy tables}."""
+    import torch
+
+    src = root / "nested"
+    eps = F.make_episodes([5, 6, 4], n_views=2, seed=9)
+    for e, ep in enumerate(eps):
+        d = src / f"task_{e // 2}" / f"demo_{e % 2}"
+        d.mkdir(parents=True)
+        F.write_mp4(d / "agentview_image.mp4", ep["frames"][:, 0])             # lossy copy ...
+        np.save(d / "agentview_image.npy", ep["frames"][:, 0])                 # ... and lossless: this one wins
+        torch.save(torch.from_numpy(ep["frames"][:, 1].copy()), d / "robot0_eye_in_hand_image.pth")
+        np.save(d / "actions.npy", ep["action"])
+        np.save(d / "robot0_joint_pos.npy", ep["state"][:, :2])
+        np.save(d / "robot0_eef.npy", ep["state"][:, 2:])
+    store = import_dataset("video", src, root / "nested.out", state_key="robot0_joint_pos,robot0_eef", progress=False)
+    assert store.attrs["cameras"] == ["agentview_image", "robot0_eye_in_hand_image"]
+    check_round_trip(store, eps)  # exact: the arrays were used, states concatenated in the order given
+
+
+def test_image_size_applies_while_decoding_video(root):
+    from PIL import Image
+
+    eps = F.make_video_folder(root / "rec_rs", lengths=(6,))
+    store = import_dataset("video", root / "rec_rs", root / "rec_rs.out", image_size="16x24", progress=False)
+    assert store.image_shape == (16, 24)
+    got = store.episode(0)["frames"]
+    want = np.asarray(Image.fromarray(eps[0]["frames"][3, 1]).resize((24, 16), Image.BILINEAR))
+    np.testing.assert_array_equal(got[3, 1], want)  # PNG camera: exact
+    want0 = np.stack([np.asarray(Image.fromarray(f).resize((24, 16), Image.BILINEAR)) for f in eps[0]["frames"][:, 0]])
+    assert np.abs(got[:, 0].astype(int) - want0).mean() < VIDEO_TOL  # video camera: codec tolerance

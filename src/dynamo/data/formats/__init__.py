@@ -7,7 +7,7 @@
 
 Each format module has a Source class, ``Source(src, cameras, action_key, state_key)`` with ``cameras``
 (source names of the views, in order), ``n_episodes``, ``attrs`` and ``__iter__`` yielding one
-``Episode`` at a time. ``import_dataset`` streams those episodes through an ``EpisodeWriter``: memory
+``Episode`` at a time (``image_size`` (h, w) or None: readers resize frames as they decode them). ``import_dataset`` streams those episodes through an ``EpisodeWriter``: memory
 holds one episode, the output appears at ``out`` only when every episode is written (the writer fills
 ``out.partial`` and renames it), and any error removes the partial folder.
 """
@@ -32,7 +32,7 @@ FORMATS = {
 __all__ = ["FORMATS", "Episode", "open_source", "import_dataset"]
 
 
-def open_source(fmt: str, src, cameras=None, action_key=None, state_key=None):
+def open_source(fmt: str, src, cameras=None, action_key=None, state_key=None, image_size=None):
     """The reader for ``src`` in format ``fmt`` (checks layout, cameras and keys up front)."""
     if fmt not in FORMATS:
         raise DynamoError(f"format {fmt!r}: unknown (choose from {', '.join(FORMATS)})")
@@ -41,7 +41,8 @@ def open_source(fmt: str, src, cameras=None, action_key=None, state_key=None):
         mod = importlib.import_module(module)
     except ModuleNotFoundError as e:
         raise DynamoError(f"format {fmt!r} needs the {e.name!r} package: pip install 'dynamo[formats]'") from None
-    return getattr(mod, cls)(src, cameras=cameras, action_key=action_key, state_key=state_key)
+    return getattr(mod, cls)(src, cameras=cameras, action_key=action_key, state_key=state_key,
+                             image_size=parse_size(image_size))
 
 
 def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=None, image_size=None,
@@ -55,8 +56,8 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
 
     from dynamo.data.store import EpisodeWriter
 
-    source = open_source(fmt, src, cameras=cameras, action_key=action_key, state_key=state_key)
     size = parse_size(image_size)
+    source = open_source(fmt, src, cameras=cameras, action_key=action_key, state_key=state_key, image_size=size)
     attrs = {
         "source_format": fmt, "source": str(Path(src).resolve()), "cameras": list(source.cameras),
         "image_size": list(size) if size else None,
@@ -68,7 +69,7 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
         with tqdm(total=source.n_episodes, unit="ep", desc=f"import {fmt}", disable=None if progress else True) as bar:
             for ep in source:
                 ep.check(source.cameras)
-                views = [resize_frames(v, size) for v in ep.views]
+                views = [resize_frames(v, size) for v in ep.views]  # readers resize as they decode: a no-op then
                 sizes = {c: tuple(v.shape[1:3]) for c, v in zip(source.cameras, views)}
                 if len(set(sizes.values())) > 1:
                     raise DynamoError(f"{ep.name}: cameras have different image sizes {sizes}; pass --image-size S")

@@ -136,6 +136,25 @@ def resize_frames(x: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
     return out
 
 
+def resize_frame(f: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
+    """One (H, W, 3) uint8 frame, resized like ``resize_frames`` (readers call it as they decode, so a
+    large source frame never has to stay in memory)."""
+    if size is None or tuple(f.shape[:2]) == tuple(size):
+        return f
+    from PIL import Image
+
+    return np.asarray(Image.fromarray(f).resize((size[1], size[0]), Image.BILINEAR))
+
+
+def read_frames(arr, start: int, stop: int, size, where: str, chunk: int = 256) -> np.ndarray:
+    """Rows [start, stop) of an on-disk image array (h5py / zarr) as (T, h, w, 3) uint8, read and
+    resized ``chunk`` frames at a time."""
+    if size is None:
+        return to_uint8_rgb(arr[start:stop], where)
+    parts = [resize_frames(to_uint8_rgb(arr[i:min(i + chunk, stop)], where), size) for i in range(start, stop, chunk)]
+    return np.concatenate(parts) if parts else np.zeros((0, *size, 3), np.uint8)
+
+
 def decode_image_bytes(data: bytes, where: str) -> np.ndarray:
     """PNG / JPEG / ... bytes -> (H, W, 3) uint8."""
     import io

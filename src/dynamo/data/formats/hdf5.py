@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from dynamo import DynamoError
-from dynamo.data.formats._common import Episode, as_rows, concat_rows, looks_like_images, natural_key, split_keys, to_uint8_rgb
+from dynamo.data.formats._common import Episode, as_rows, concat_rows, looks_like_images, natural_key, read_frames, split_keys
 
 CAMERA_SUFFIXES = ("", "_image", "_rgb", "_images")
 
@@ -74,12 +74,15 @@ class _Steps:
                     return where[key + s]
         return None
 
-    def read(self, ds) -> np.ndarray:
-        """Steps [start, start + T) of ``ds``; its length must match the episode's (a mismatch is an error)."""
+    def read(self, ds, size=None) -> np.ndarray:
+        """Steps [start, start + T) of ``ds``; its length must match the episode's (a mismatch is an error).
+        With ``size`` it is read as frames: (T, h, w, 3) uint8, resized chunk by chunk."""
         n = len(ds)
         want = self.n_rows if self.n_rows is not None else self.T
         if n != want and not (self.final_obs and n == want + 1):
             raise DynamoError(f"{self.where(ds)}: {n} rows, but {self.key!r} has {want}")
+        if size is not None or _is_image(ds):
+            return read_frames(ds, self.start, self.start + self.T, size, self.where(ds))
         return ds[self.start:self.start + self.T]
 
     def where(self, ds) -> str:
@@ -97,7 +100,8 @@ class _Steps:
 class HDF5Source:
     format = "hdf5"
 
-    def __init__(self, src, cameras=None, action_key=None, state_key=None):
+    def __init__(self, src, cameras=None, action_key=None, state_key=None, image_size=None):
+        self.size = image_size
         src = Path(src)
         if src.is_dir():
             minari = src / "data" / "main_data.hdf5"
@@ -239,7 +243,7 @@ class HDF5Source:
                         ds = st.find(c)
                         if ds is None:
                             raise DynamoError(f"{st.name}: camera {c!r} is not there")
-                        views.append(to_uint8_rgb(st.read(ds), st.where(ds)))
+                        views.append(st.read(ds, self.size))
                     action = concat_rows([as_rows(st.read(st.find(k)), st.where(st.find(k))) for k in self.action_keys])
                     state = self._state(st, set(self.cameras))
                     yield Episode(name=st.name, views=views, action=action, state=state)

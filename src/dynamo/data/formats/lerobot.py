@@ -35,7 +35,7 @@ import numpy as np
 
 from dynamo import DynamoError
 from dynamo.data.formats._common import (
-    Episode, as_rows, concat_rows, decode_image_bytes, read_image_file, split_keys, to_uint8_rgb,
+    Episode, as_rows, concat_rows, decode_image_bytes, read_image_file, resize_frame, split_keys, to_uint8_rgb,
 )
 from dynamo.data.formats.video import read_video_at
 
@@ -70,7 +70,8 @@ def column_rows(col, where: str) -> np.ndarray:
 class LeRobotSource:
     format = "lerobot"
 
-    def __init__(self, src, cameras=None, action_key=None, state_key=None):
+    def __init__(self, src, cameras=None, action_key=None, state_key=None, image_size=None):
+        self.size = image_size
         self.root = Path(src)
         info_path = self.root / "meta" / "info.json"
         if not info_path.exists():
@@ -221,17 +222,17 @@ class LeRobotSource:
             for i, v in enumerate(table[cam].to_pylist()):
                 if isinstance(v, dict):
                     if v.get("bytes"):
-                        out.append(decode_image_bytes(v["bytes"], f"{where} row {i}"))
+                        out.append(resize_frame(decode_image_bytes(v["bytes"], f"{where} row {i}"), self.size))
                         continue
                     p = v.get("path")
                     if p and (self.root / p).exists():
-                        out.append(read_image_file(self.root / p, f"{where} row {i}"))
+                        out.append(resize_frame(read_image_file(self.root / p, f"{where} row {i}"), self.size))
                         continue
                     raise DynamoError(f"{where} row {i}: image has neither bytes nor a readable path ({p!r})")
                 if v is None:
                     raise DynamoError(f"{where} row {i}: empty image")
-                out.append(np.asarray(v))
-            return to_uint8_rgb(np.stack(out), where)
+                out.append(resize_frame(to_uint8_rgb(np.asarray(v)[None], where)[0], self.size))
+            return np.stack(out)
         if "timestamp" in table.column_names:
             ts = table["timestamp"].to_numpy().astype(np.float64)
         else:
@@ -246,7 +247,7 @@ class LeRobotSource:
             ts = ts + float(ep[f"videos/{cam}/from_timestamp"])
         if not video.exists():
             raise DynamoError(f"{video}: missing video for camera {cam!r}, episode {e}")
-        return read_video_at(video, ts, tolerance_s=0.5 / self.fps)
+        return read_video_at(video, ts, tolerance_s=0.5 / self.fps, size=self.size)
 
     def __iter__(self):
         for ep in self.episodes:

@@ -3,16 +3,21 @@
 Expected tree (the path for real-robot recordings such as the paper's Allegro and xArm data)::
 
     SRC/
-      <episode>/                    one folder per episode, any names, sorted naturally (ep2 < ep10)
-        <camera>.mp4                a camera as a video file (.mp4 .avi .mov .mkv .webm) ...
-        <camera>/000000.png ...     ... or as a folder of images (.png .jpg .jpeg .bmp), sorted naturally
-        actions.npy | actions.csv   (T, da) one row per frame          (--action-key: the file's stem)
-        states.npy  | states.csv    (T, ds) optional, one row per frame (--state-key: the file's stem)
+      <episode>/                    one folder per episode, at any depth (SRC/<task>/<demo>/ works too):
+                                    an episode folder is one holding an actions file; sorted naturally
+        actions.npy | actions.csv   (T, da) one row per frame         (--action-key: file stem(s))
+        states.npy  | states.csv    (T, ds) optional                   (--state-key: file stem(s))
+        <camera>.mp4                a camera as a video (.mp4 .avi .mov .mkv .webm), or
+        <camera>/000000.png ...     as a folder of images (.png .jpg .jpeg .bmp), sorted naturally, or
+        <camera>.npy | .pt | .pth   as a (T, H, W, 3) uint8 array (numpy, or a torch tensor)
 
-Every episode must hold every camera (``--cameras a,b`` picks and orders them; the default is all
-cameras of the first episode, sorted) and the same number of frames in each camera as rows in the
-actions file. CSV files may have a header row; columns named timestamp / time / t / frame / frame_index /
-index are dropped (they are clocks, not actions).
+Each episode must hold every camera (``--cameras a,b`` picks and orders them; the default is every
+camera of the first episode, sorted) with as many frames as the actions file has rows. When a camera
+name exists in several forms, the lossless one wins (array, then images, then video). A comma list
+for ``--action-key`` / ``--state-key`` concatenates those files column-wise, e.g. the DynaMo LIBERO
+release's ``--state-key robot0_joint_pos,robot0_eef,robot0_gripper_qpos,object_states``. CSV files may
+have a header row; columns named timestamp / time / t / frame / frame_index / index are dropped
+(clocks, not actions).
 """
 
 from __future__ import annotations
@@ -22,11 +27,14 @@ from pathlib import Path
 import numpy as np
 
 from dynamo import DynamoError
-from dynamo.data.formats._common import Episode, as_rows, natural_key, read_image_file, split_keys, to_uint8_rgb
+from dynamo.data.formats._common import (
+    Episode, as_rows, concat_rows, natural_key, read_image_file, resize_frame, split_keys, to_uint8_rgb,
+)
 
 VIDEO_EXTS = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp")
 ARRAY_EXTS = (".npy", ".csv")
+FRAME_ARRAY_EXTS = (".npy", ".pt", ".pth")
 CLOCK_COLUMNS = {"timestamp", "time", "t", "frame", "frame_index", "index"}
 
 
@@ -57,11 +65,11 @@ def _frames(container, stream, path):
         raise DynamoError(f"{path}: unreadable video ({type(e).__name__}: {e})") from None
 
 
-def read_video(path) -> np.ndarray:
-    """Every frame of a video as (T, H, W, 3) uint8."""
+def read_video(path, size=None) -> np.ndarray:
+    """Every frame of a video as (T, H, W, 3) uint8 (resized to ``size`` = (h, w) as decoded)."""
     container, stream = _open(path)
     try:
-        frames = [f.to_ndarray(format="rgb24") for _, f in _frames(container, stream, path)]
+        frames = [resize_frame(f.to_ndarray(format="rgb24"), size) for _, f in _frames(container, stream, path)]
     finally:
         container.close()
     if not frames:
@@ -69,7 +77,7 @@ def read_video(path) -> np.ndarray:
     return np.stack(frames)
 
 
-def read_video_at(path, timestamps, tolerance_s: float) -> np.ndarray:
+def read_video_at(path, timestamps, tolerance_s: float, size=None) -> np.ndarray:
     """Frames nearest to ``timestamps`` (seconds, non-decreasing) as (T, H, W, 3) uint8.
 
     Seeks to the key frame before the first timestamp and decodes only up to the last, so an episode
@@ -93,7 +101,7 @@ def read_video_at(path, timestamps, tolerance_s: float) -> np.ndarray:
             if t > hi:
                 break
             times.append(t)
-            frames.append(f.to_ndarray(format="rgb24"))
+            frames.append(resize_frame(f.to_ndarray(format="rgb24"), size))
     finally:
         container.close()
     if not frames:
@@ -139,84 +147,118 @@ def read_table(path) -> np.ndarray:
     if names is not None:
         if len(names) != x.shape[1]:
             raise DynamoError(f"{path}: header has {len(names)} columns, rows have {x.shape[1]}")
-        keep = [i for i, n in enumerate(names) if n not in CLOCK_COLUMNS]
-        x = x[:, keep]
+        x = x[:, [i for i, n in enumerate(names) if n not in CLOCK_COLUMNS]]
     return x
 
 
-def _find_table(ep_dir: Path, stems: list[str]) -> Path | None:
-    for s in stems:
-        for ext in ARRAY_EXTS:
-            p = ep_dir / f"{s}{ext}"
-            if p.exists():
-                return p
+def _table(ep_dir: Path, stem: str) -> Path | None:
+    for ext in ARRAY_EXTS:
+        if (ep_dir / f"{stem}{ext}").is_file():
+            return ep_dir / f"{stem}{ext}"
     return None
 
 
+def _load_frame_array(p: Path) -> np.ndarray:
+    try:
+        if p.suffix == ".npy":
+            return np.load(p, allow_pickle=False)
+        import torch
+
+        return torch.load(p, map_location="cpu", weights_only=True).numpy()
+    except Exception as e:
+        raise DynamoError(f"{p}: unreadable frame array ({type(e).__name__}: {e})") from None
+
+
 def _cameras_in(ep_dir: Path, table_stems: set[str]) -> dict[str, Path]:
-    cams = {}
+    """camera name -> its file or folder; lossless forms win over video."""
+    rank, cams = {}, {}
     for p in ep_dir.iterdir():
+        ext = p.suffix.lower()
         if p.is_dir() and any(q.suffix.lower() in IMAGE_EXTS for q in p.iterdir()):
-            cams[p.name] = p
-        elif p.is_file() and p.suffix.lower() in VIDEO_EXTS and p.stem not in table_stems:
-            cams[p.stem] = p
+            name, r = p.name, 1
+        elif p.is_file() and ext in VIDEO_EXTS:
+            name, r = p.stem, 2
+        elif p.is_file() and ext in FRAME_ARRAY_EXTS and p.stem not in table_stems:
+            if ext == ".npy" and len(np.load(p, mmap_mode="r", allow_pickle=False).shape) != 4:
+                continue  # a per-step table (states, proprioception), not frames
+            name, r = p.stem, 0
+        else:
+            continue
+        if name not in cams or r < rank[name]:
+            cams[name], rank[name] = p, r
     return cams
 
 
-def _read_camera(p: Path) -> np.ndarray:
+def _read_camera(p: Path, size) -> np.ndarray:
     if p.is_dir():
         files = sorted((q for q in p.iterdir() if q.suffix.lower() in IMAGE_EXTS), key=lambda q: natural_key(q.name))
-        return to_uint8_rgb(np.stack([read_image_file(q) for q in files]), str(p))
-    return read_video(p)
+        return np.stack([resize_frame(read_image_file(q), size) for q in files])
+    if p.suffix.lower() in FRAME_ARRAY_EXTS:
+        from dynamo.data.formats._common import resize_frames
+
+        return resize_frames(to_uint8_rgb(_load_frame_array(p), str(p)), size)
+    return read_video(p, size)
 
 
 class VideoFolderSource:
     format = "video"
 
-    def __init__(self, src, cameras=None, action_key=None, state_key=None):
+    def __init__(self, src, cameras=None, action_key=None, state_key=None, image_size=None):
         self.root = Path(src)
         if not self.root.is_dir():
             raise DynamoError(f"{self.root}: not a folder (expected one sub-folder per episode)")
-        self.episode_dirs = sorted((p for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")),
-                                   key=lambda p: natural_key(p.name))
+        self.size = image_size
+        given_a, given_s = split_keys(action_key), split_keys(state_key)
+        # default stems: the first of actions/action (states/state) that the first episode has
+        self.action_stems = given_a
+        self.state_stems = given_s
+        stems = given_a or ["actions", "action"]
+        self.episode_dirs = sorted(
+            {p.parent for s in stems for ext in ARRAY_EXTS for p in self.root.rglob(f"{s}{ext}")
+             if not any(part.startswith(".") for part in p.relative_to(self.root).parts)},
+            key=lambda p: natural_key(str(p.relative_to(self.root))))
         if not self.episode_dirs:
-            raise DynamoError(f"{self.root}: no episode folders (expected SRC/<episode>/<camera>.mp4 + actions.npy)")
-        self.action_stems = split_keys(action_key) or ["actions", "action"]
-        self.state_stems = split_keys(state_key) or ["states", "state"]
-        self.state_required = state_key is not None
+            raise DynamoError(f"{self.root}: no episode folders (a folder holding {stems[0]}.npy|.csv and "
+                              "<camera>.mp4 files or <camera>/ image folders)")
         first = self.episode_dirs[0]
-        found = _cameras_in(first, set(self.action_stems + self.state_stems))
+        if self.action_stems is None:
+            self.action_stems = [next(s for s in stems if _table(first, s))]
+        if self.state_stems is None:
+            self.state_stems = [s for s in ("states", "state") if _table(first, s)][:1]
+        table_stems = set(self.action_stems + self.state_stems)
+        found = _cameras_in(first, table_stems)
         if not found:
-            raise DynamoError(f"{first}: no camera (expected <camera>.mp4 files or <camera>/ folders of images)")
+            raise DynamoError(f"{first}: no camera (expected <camera>.mp4, <camera>/ images or <camera>.npy frames)")
         self.cameras = split_keys(cameras) or sorted(found, key=natural_key)
         missing = [c for c in self.cameras if c not in found]
         if missing:
             raise DynamoError(f"{first}: camera {missing[0]!r} is not there (found: {sorted(found)})")
-        if _find_table(first, self.action_stems) is None:
-            raise DynamoError(f"{first}: no actions file ({' / '.join(s + '.npy|.csv' for s in self.action_stems)})")
         self.n_episodes = len(self.episode_dirs)
-        self.attrs = {}
+        self.attrs = {"action_files": self.action_stems, "state_files": self.state_stems}
+
+    def _tables(self, d: Path, stems: list[str], what: str):
+        out = []
+        for s in stems:
+            p = _table(d, s)
+            if p is None:
+                raise DynamoError(f"{d}: no {what} file {s}.npy|.csv")
+            out.append((p, read_table(p)))
+        return out
 
     def __iter__(self):
-        stems = set(self.action_stems + self.state_stems)
+        table_stems = set(self.action_stems + self.state_stems)
         for d in self.episode_dirs:
-            found = _cameras_in(d, stems)
+            actions = self._tables(d, self.action_stems, "action")
+            states = self._tables(d, self.state_stems, "state")
+            found = _cameras_in(d, table_stems)
             views = []
             for c in self.cameras:
                 if c not in found:
                     raise DynamoError(f"{d}: camera {c!r} is not there (found: {sorted(found)})")
-                views.append(_read_camera(found[c]))
-            a_path = _find_table(d, self.action_stems)
-            if a_path is None:
-                raise DynamoError(f"{d}: no actions file ({' / '.join(s + '.npy|.csv' for s in self.action_stems)})")
-            s_path = _find_table(d, self.state_stems)
-            if s_path is None and self.state_required:
-                raise DynamoError(f"{d}: no state file {self.state_stems[0]}.npy|.csv")
-            action = read_table(a_path)
-            state = read_table(s_path) if s_path is not None else None
-            ep = Episode(name=str(d), views=views, action=action, state=state)
+                views.append(_read_camera(found[c], self.size))
             T = len(views[0])
-            for name, x, p in (("actions", action, a_path), ("states", state, s_path)):
-                if x is not None and len(x) != T:
-                    raise DynamoError(f"{p}: {name} has {len(x)} rows but camera {self.cameras[0]!r} has {T} frames")
-            yield ep
+            for p, x in actions + states:
+                if len(x) != T:
+                    raise DynamoError(f"{p}: {len(x)} rows but camera {self.cameras[0]!r} has {T} frames")
+            yield Episode(name=str(d), views=views, action=concat_rows([x for _, x in actions]),
+                          state=concat_rows([x for _, x in states]))

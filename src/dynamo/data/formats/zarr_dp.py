@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from dynamo import DynamoError
-from dynamo.data.formats._common import Episode, as_rows, concat_rows, looks_like_images, split_keys, to_uint8_rgb
+from dynamo.data.formats._common import Episode, as_rows, concat_rows, looks_like_images, read_frames, split_keys
 
 
 def _open_group(src: Path):
@@ -44,7 +44,8 @@ def image_arrays(data) -> list[str]:
 class ZarrSource:
     format = "zarr"
 
-    def __init__(self, src, cameras=None, action_key=None, state_key=None):
+    def __init__(self, src, cameras=None, action_key=None, state_key=None, image_size=None):
+        self.size = image_size
         self.root_path = Path(src)
         self.root, self.data, self.ends = _open_group(self.root_path)
         if len(self.ends) == 0:
@@ -86,7 +87,7 @@ class ZarrSource:
             s, t = int(s), int(t)
             where = f"{self.root_path}/data/{{}} (episode {e}, steps {s}:{t})"
             try:
-                views = [to_uint8_rgb(self.data[c][s:t], where.format(c)) for c in self.cameras]
+                views = [read_frames(self.data[c], s, t, self.size, where.format(c)) for c in self.cameras]
                 action = concat_rows([as_rows(self.data[k][s:t], where.format(k)) for k in self.action_keys])
                 state = concat_rows([as_rows(self.data[k][s:t], where.format(k)) for k in self.state_keys])
             except DynamoError:
