@@ -90,7 +90,7 @@ class BlockPushConfig:
     image_size: int = 96
     max_steps: int = 350
     control_hz: float = 10.0
-    sim_hz: float = 240.0
+    sim_hz: float = 120.0
     max_delta: float = 0.03       # metres per step (0.3 m/s)
     goal_tolerance: float = 0.05
     render: bool = True           # False: pixels are zeros (fast state-only rollouts)
@@ -129,6 +129,7 @@ class BlockPushEnv(gym.Env):
         })
         self._build_scene()
         self._rng = np.random.default_rng(seed)
+        self.episode_seed: int | None = None
         self._t = 0
 
     # ---- scene --------------------------------------------------------------------------------
@@ -153,8 +154,8 @@ class BlockPushEnv(gym.Env):
         col = sim.createCollisionShape(pb.GEOM_CYLINDER, radius=PUSHER_RADIUS, height=PUSHER_LENGTH)
         vis = sim.createVisualShape(pb.GEOM_CYLINDER, radius=PUSHER_RADIUS, length=PUSHER_LENGTH, rgbaColor=(0.9, 0.9, 0.9, 1))
         self.pusher = sim.createMultiBody(0.2, col, vis, basePosition=[*EFFECTOR_START, PUSHER_TIP_Z + PUSHER_LENGTH / 2])
-        for j in [-1, *range(sim.getNumJoints(self.arm))]:
-            sim.setCollisionFilterPair(self.arm, self.pusher, j, -1, 0)
+        for j in [-1, *range(sim.getNumJoints(self.arm))]:   # only the pusher touches the world
+            sim.setCollisionFilterGroupMask(self.arm, j, 0, 0)
         # blocks and targets
         h = BLOCK_SIZE / 2
         bcol = sim.createCollisionShape(pb.GEOM_BOX, halfExtents=[h, h, h])
@@ -206,6 +207,7 @@ class BlockPushEnv(gym.Env):
         super().reset(seed=seed)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+        self.episode_seed = seed
         sim, rng = self.sim, self._rng
         sim.restoreState(self._init_state)
         self.effector_target = EFFECTOR_START.copy()
@@ -226,7 +228,7 @@ class BlockPushEnv(gym.Env):
             sim.resetBasePositionAndOrientation(t, [*xy, 0.0005], q)
         self.target_xy = np.array([sim.getBasePositionAndOrientation(t)[0][:2] for t in self.targets])
         self._set_joints(self.rest)
-        self._commanded = self.effector_target.copy()
+        self._q_commanded = self.rest.copy()
         self._drive(self.effector_target, steps=self.substeps)
         self._t = 0
         obs = self._obs()
@@ -243,19 +245,18 @@ class BlockPushEnv(gym.Env):
         return self._obs(), float(info["blocks_in_target"]) / 2, terminated, truncated, info
 
     def _drive(self, xy, steps):
-        """Move the flange from the last commanded point to xy along a straight line, at constant speed over
-        the control period: IK and joint position targets (with matching velocities) at every physics step."""
-        start = self._commanded
-        q_prev = self._ik(start)
+        """Move the flange from the last commanded point to xy at constant speed over the control period: IK at
+        the end point, joint targets (with matching velocities) interpolated in joint space at every physics
+        step (over a few centimetres this stays on the straight line to well under a millimetre)."""
+        q0, q1 = self._q_commanded, self._ik(xy)
         n = len(self.joints)
+        qdot = list((q1 - q0) * (self.cfg.sim_hz / steps))
         for k in range(1, steps + 1):
-            q = self._ik(start + (xy - start) * (k / steps))
-            self.sim.setJointMotorControlArray(self.arm, self.joints, self.pb.POSITION_CONTROL, targetPositions=q,
-                                               targetVelocities=(q - q_prev) * self.cfg.sim_hz, forces=[200.0] * n,
-                                               positionGains=[0.2] * n, velocityGains=[1.0] * n)
-            q_prev = q
+            self.sim.setJointMotorControlArray(self.arm, self.joints, self.pb.POSITION_CONTROL,
+                                               targetPositions=list(q0 + (q1 - q0) * (k / steps)), targetVelocities=qdot,
+                                               forces=[200.0] * n, positionGains=[0.2] * n, velocityGains=[1.0] * n)
             self.sim.stepSimulation()
-        self._commanded = np.array(xy, dtype=np.float64)
+        self._q_commanded = q1
 
     # ---- observations -------------------------------------------------------------------------
     def effector_xy(self) -> np.ndarray:
@@ -348,7 +349,12 @@ class PushOracle:
         self.reset()
 
     def reset(self, mode: tuple[str, str] | None = None):
-        self.mode = tuple(mode) if mode is not None else MODES[int(self.rng.integers(len(MODES)))]
+        """Start an episode in ``mode``; by default ``mode_for_seed`` of the env's last reset seed (random
+        if the env was reset without one), so seeded rollouts are deterministic and balanced."""
+        if mode is None:
+            seed = getattr(self.env, "episode_seed", None)
+            mode = mode_for_seed(seed) if seed is not None else MODES[int(self.rng.integers(len(MODES)))]
+        self.mode = tuple(mode)
         first, pairing = self.mode
         if first not in BLOCKS or pairing not in ("same", "opposite"):
             raise DynamoError(f"blockpush oracle: unknown mode {mode!r}; known: {MODES}")
@@ -450,7 +456,7 @@ def rollout(env: BlockPushEnv, policy, seed: int, record: bool = True) -> dict:
     zero action, so the stored final state is the success state.
     """
     obs, info = env.reset(seed=seed)
-    frames, states, actions, infos = [], [], [], [info]
+    frames, states, actions, infos = [], [], [], []
     done = False
     while not done:
         a = np.asarray(policy(obs), dtype=np.float32).reshape(2)
@@ -483,16 +489,15 @@ def expert_episode(seed: int, image_size: int = 96, env: BlockPushEnv | None = N
     finally:
         if own:
             env.close()
-    metrics = episode_metrics(ep["infos"])
+    metrics = {**episode_metrics(ep["infos"]), "steps": len(ep["infos"]), "seed": int(seed), "mode": "-".join(expert.mode)}
     return dict(frames=ep["frames"], state=ep["state"], action=ep["action"], success=metrics["success"],
-                mode="-".join(expert.mode), metrics=metrics)
+                mode=metrics["mode"], metrics=metrics)
 
 
 def episode_metrics(infos: list[dict]) -> dict:
     """Per-episode numbers from the per-step infos: final and best blocks in target, success, length."""
     counts = [int(i["blocks_in_target"]) for i in infos] or [0]
-    return {"blocks_in_target": counts[-1], "max_blocks_in_target": max(counts), "success": counts[-1] == 2,
-            "steps": max(len(infos) - 1, 0)}
+    return {"blocks_in_target": counts[-1], "max_blocks_in_target": max(counts), "success": counts[-1] == 2}
 
 
 def aggregate_metrics(per_episode: list[dict]) -> dict:
