@@ -313,3 +313,57 @@ def test_image_size_applies_while_decoding_video(root):
     np.testing.assert_array_equal(got[3, 1], want)  # PNG camera: exact
     want0 = np.stack([np.asarray(Image.fromarray(f).resize((24, 16), Image.BILINEAR)) for f in eps[0]["frames"][:, 0]])
     assert np.abs(got[:, 0].astype(int) - want0).mean() < VIDEO_TOL  # video camera: codec tolerance
+
+
+def _timed_recording(d: Path):
+    """One episode: a 30 Hz camera (mp4 clock), a 60 Hz action log (CSV time column), a 30 Hz state log
+    with its own _timestamps file; action row k holds its own time, so alignment is checkable."""
+    d.mkdir(parents=True)
+    frames = F.smooth_frames(12, 11)
+    F.write_mp4(d / "front.mp4", frames, fps=30)
+    t_act = [float(x) for x in np.arange(24) / 60]
+    (d / "actions.csv").write_text("t,a0,a1\n" + "".join(f"{t!r},{t!r},{-t!r}\n" for t in t_act))
+    np.save(d / "states.npy", np.arange(12, dtype=np.float32)[:, None])
+    np.save(d / "states_timestamps.npy", np.arange(12) / 30 - 0.001)
+    return frames
+
+
+def test_video_folder_aligns_streams_by_timestamps(root):
+    frames = _timed_recording(root / "timed" / "ep0")
+    store = import_dataset("video", root / "timed", root / "timed.out", progress=False)
+    ep = store.episode(0)
+    assert len(ep["action"]) == 12  # the camera's clock is the episode's: one step per frame
+    np.testing.assert_allclose(ep["action"][:, 0], np.arange(12) / 30, atol=1e-6)  # 60 Hz row nearest each frame
+    np.testing.assert_array_equal(ep["state"][:, 0], np.arange(12))
+    assert np.abs(ep["frames"][:, 0].astype(int) - frames).mean() < VIDEO_TOL
+
+    sub = import_dataset("video", root / "timed", root / "timed10.out", fps=10, progress=False)
+    ep = sub.episode(0)
+    np.testing.assert_allclose(ep["action"][:, 0], [0.0, 0.1, 0.2, 0.3], atol=1e-6)
+    np.testing.assert_array_equal(ep["state"][:, 0], [0, 3, 6, 9])
+    assert sub.attrs["fps"] == 10
+
+
+def test_lerobot_fps_and_every(root):
+    eps = F.make_lerobot_v21(root / "v21fps", lengths=(8, 7), image_dtype="image")
+    half = [{k: v[::2] for k, v in ep.items()} for ep in eps]
+    s1 = import_dataset("lerobot", root / "v21fps", root / "v21fps.out", fps=F.FPS / 2, progress=False)
+    check_round_trip(s1, half)
+    assert s1.attrs["fps"] == F.FPS / 2 and s1.attrs["source_fps"] == F.FPS
+    s2 = import_dataset("lerobot", root / "v21fps", root / "v21ev.out", every=2, progress=False)
+    check_round_trip(s2, half)
+    assert s2.attrs["fps"] == F.FPS / 2 and s2.attrs["every"] == 2
+
+
+def test_fps_needs_timestamps(root):
+    if not (root / "lift.hdf5").exists():
+        F.make_robomimic(root / "lift.hdf5")
+    _fails("hdf5", root / "lift.hdf5", root / "fps.out", r"--fps: hdf5 datasets carry no timestamps.*--every", fps=5)
+
+
+def test_untimed_streams_of_different_lengths_fail(root):
+    d = root / "untimed" / "ep0"
+    _timed_recording(d)
+    (d / "states_timestamps.npy").unlink()
+    np.save(d / "states.npy", np.zeros((20, 1), np.float32))
+    _fails("video", root / "untimed", root / "untimed.out", r"states\.npy: 20 rows but camera 'front' has 12 frames")

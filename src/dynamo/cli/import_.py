@@ -30,6 +30,8 @@ def add_parser(sub):
     p.add_argument("--action-key", help="action array / column / file stem (comma list: concatenated)")
     p.add_argument("--state-key", help="state array(s) / column(s) / file stem (comma list: concatenated)")
     p.add_argument("--image-size", help="resize frames to S x S (or HxW), PIL bilinear with antialiasing, no crop")
+    p.add_argument("--fps", type=float, help="resample to this rate by timestamps (lerobot, video): nearest step to each 1/fps")
+    p.add_argument("--every", type=int, default=1, help="keep every n-th step (any format; actions are picked, not summed)")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists (only once the import succeeds)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
@@ -53,8 +55,9 @@ def run(args) -> int:
     if args.out is None:
         if args.format != "zarr":
             raise DynamoError(f"import {args.format}: --out DATA is required")
-        if args.cameras or args.action_key or args.state_key or args.image_size:
-            raise DynamoError("import zarr: --cameras / --action-key / --state-key / --image-size need --out (a copy)")
+        if args.cameras or args.action_key or args.state_key or args.image_size or args.fps or args.every != 1:
+            raise DynamoError("import zarr: --cameras / --action-key / --state-key / --image-size / --fps / --every "
+                              "need --out (a copy)")
         from dynamo.data.formats.zarr_dp import validate
 
         info = validate(args.src)
@@ -64,7 +67,8 @@ def run(args) -> int:
         if Path(args.out).resolve() == Path(args.src).resolve():
             raise DynamoError(f"{args.out}: --out is the source itself")
         store = import_dataset(args.format, args.src, args.out, cameras=args.cameras, action_key=args.action_key,
-                               state_key=args.state_key, image_size=args.image_size, progress=not args.no_progress,
+                               state_key=args.state_key, image_size=args.image_size, fps=args.fps, every=args.every,
+                               progress=not args.no_progress,
                                overwrite=args.overwrite)
         info = _summary(store)
         print(f"{store.path}: {info['episodes']} episodes, {info['steps']} steps, views {info['views']} "

@@ -32,42 +32,66 @@ FORMATS = {
 __all__ = ["FORMATS", "Episode", "open_source", "import_dataset"]
 
 
-def open_source(fmt: str, src, cameras=None, action_key=None, state_key=None, image_size=None):
+TIMED = ("lerobot", "video")  # formats whose steps carry timestamps: they can be resampled with fps=
+
+
+def open_source(fmt: str, src, cameras=None, action_key=None, state_key=None, image_size=None, fps=None):
     """The reader for ``src`` in format ``fmt`` (checks layout, cameras and keys up front)."""
     if fmt not in FORMATS:
         raise DynamoError(f"format {fmt!r}: unknown (choose from {', '.join(FORMATS)})")
+    extra = {}
+    if fps is not None:
+        if fmt not in TIMED:
+            raise DynamoError(f"--fps: {fmt} datasets carry no timestamps to resample by; use --every N")
+        if float(fps) <= 0:
+            raise DynamoError(f"--fps: {fps} is not a positive rate")
+        extra["fps"] = float(fps)
     module, cls = FORMATS[fmt]
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as e:
         raise DynamoError(f"format {fmt!r} needs the {e.name!r} package: pip install 'dynamo[formats]'") from None
     return getattr(mod, cls)(src, cameras=cameras, action_key=action_key, state_key=state_key,
-                             image_size=parse_size(image_size))
+                             image_size=parse_size(image_size), **extra)
 
 
 def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=None, image_size=None,
-                   progress: bool = True, overwrite: bool = False):
+                   fps: float | None = None, every: int = 1, progress: bool = True, overwrite: bool = False):
     """Convert ``src`` into an EpisodeStore at ``out``, one episode at a time; returns the store.
 
     ``image_size`` (S or (H, W) or 'HxW') resizes every frame with PIL's antialiased bilinear filter
     (no crop, aspect ratio not kept); without it all cameras must already share one size.
+    ``fps`` resamples timed sources (lerobot, video) to that rate by timestamps (the step nearest each
+    t0 + k / fps); ``every`` keeps every n-th step of any source. Both pick actions, they do not sum
+    them: right for absolute actions (poses, joint targets), not for deltas.
     """
     from tqdm import tqdm
 
     from dynamo.data.store import EpisodeWriter
 
     size = parse_size(image_size)
-    source = open_source(fmt, src, cameras=cameras, action_key=action_key, state_key=state_key, image_size=size)
+    every = int(every)
+    if every < 1:
+        raise DynamoError(f"--every: {every} is not a positive step")
+    source = open_source(fmt, src, cameras=cameras, action_key=action_key, state_key=state_key, image_size=size, fps=fps)
     attrs = {
         "source_format": fmt, "source": str(Path(src).resolve()), "cameras": list(source.cameras),
         "image_size": list(size) if size else None,
         **{k: v for k, v in source.attrs.items() if k not in ("views",)},
     }
+    if fps is not None:
+        attrs["source_fps"], attrs["fps"] = attrs.get("fps"), float(fps)
+    if every > 1:
+        attrs["every"] = every
+        if attrs.get("fps"):
+            attrs["source_fps"], attrs["fps"] = attrs["fps"], attrs["fps"] / every
     writer = EpisodeWriter(out, attrs=_jsonable(attrs), overwrite=overwrite)
     hw, steps = None, 0
     try:
         with tqdm(total=source.n_episodes, unit="ep", desc=f"import {fmt}", disable=None if progress else True) as bar:
             for ep in source:
+                if every > 1:
+                    ep = _every(ep, every)
                 ep.check(source.cameras)
                 views = [resize_frames(v, size) for v in ep.views]  # readers resize as they decode: a no-op then
                 sizes = {c: tuple(v.shape[1:3]) for c, v in zip(source.cameras, views)}
@@ -90,6 +114,12 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
         writer.abort()
         raise
     return writer.commit()
+
+
+def _every(ep: Episode, n: int) -> Episode:
+    cut = (lambda x: None if x is None else x[::n])
+    return Episode(name=ep.name, views=[v[::n] for v in ep.views], action=cut(ep.action), state=cut(ep.state),
+                   extra={k: v[::n] for k, v in ep.extra.items()})
 
 
 def _jsonable(d: dict) -> dict:

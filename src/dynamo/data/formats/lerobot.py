@@ -70,8 +70,8 @@ def column_rows(col, where: str) -> np.ndarray:
 class LeRobotSource:
     format = "lerobot"
 
-    def __init__(self, src, cameras=None, action_key=None, state_key=None, image_size=None):
-        self.size = image_size
+    def __init__(self, src, cameras=None, action_key=None, state_key=None, image_size=None, fps=None):
+        self.size, self.target_fps = image_size, fps
         self.root = Path(src)
         info_path = self.root / "meta" / "info.json"
         if not info_path.exists():
@@ -194,6 +194,13 @@ class LeRobotSource:
             raise DynamoError(f"{path}: no rows for episode {e}")
         if "length" in ep and ep["length"] is not None and int(ep["length"]) != len(table):
             raise DynamoError(f"{path}: episode {e} has {len(table)} rows, meta/episodes says length {ep['length']}")
+        if self.target_fps is not None:  # the row nearest each t0 + k / fps
+            from dynamo.data.formats.video import nearest
+
+            ts = table["timestamp"].to_numpy().astype(np.float64) if "timestamp" in table.column_names \
+                else np.arange(len(table)) / self.fps
+            targets = ts[0] + np.arange(int(np.floor((ts[-1] - ts[0]) * self.target_fps + 1e-6)) + 1) / self.target_fps
+            table = table.take(pa.array(np.unique(nearest(ts, targets))))
         return path, table
 
     def _read_parquet(self, path: Path):

@@ -36,6 +36,7 @@ IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp")
 ARRAY_EXTS = (".npy", ".csv")
 FRAME_ARRAY_EXTS = (".npy", ".pt", ".pth")
 CLOCK_COLUMNS = {"timestamp", "time", "t", "frame", "frame_index", "index"}
+TIME_COLUMNS = ("timestamp", "time", "t")
 
 
 # ---- decoding ------------------------------------------------------------------------------------
@@ -65,16 +66,20 @@ def _frames(container, stream, path):
         raise DynamoError(f"{path}: unreadable video ({type(e).__name__}: {e})") from None
 
 
-def read_video(path, size=None) -> np.ndarray:
-    """Every frame of a video as (T, H, W, 3) uint8 (resized to ``size`` = (h, w) as decoded)."""
+def read_video(path, size=None, with_times: bool = False):
+    """Every frame of a video as (T, H, W, 3) uint8 (resized to ``size`` = (h, w) as decoded);
+    with ``with_times`` also the (T,) presentation times in seconds."""
     container, stream = _open(path)
+    times, frames = [], []
     try:
-        frames = [resize_frame(f.to_ndarray(format="rgb24"), size) for _, f in _frames(container, stream, path)]
+        for t, f in _frames(container, stream, path):
+            times.append(t)
+            frames.append(resize_frame(f.to_ndarray(format="rgb24"), size))
     finally:
         container.close()
     if not frames:
         raise DynamoError(f"{path}: video has no frames")
-    return np.stack(frames)
+    return (np.stack(frames), np.asarray(times, dtype=np.float64)) if with_times else np.stack(frames)
 
 
 def read_video_at(path, timestamps, tolerance_s: float, size=None) -> np.ndarray:
@@ -122,6 +127,29 @@ def read_video_at(path, timestamps, tolerance_s: float, size=None) -> np.ndarray
 
 
 # ---- the folder-of-recordings importer -----------------------------------------------------------
+def read_clock(path) -> np.ndarray | None:
+    """``<stem>_timestamps.npy|.csv`` beside ``path`` (one time in seconds per row), if there is one."""
+    path = Path(path)
+    for ext in ARRAY_EXTS:
+        p = path.with_name(f"{path.stem}_timestamps{ext}")
+        if p.is_file():
+            x = read_table(p)
+            if x.shape[1] != 1:
+                raise DynamoError(f"{p}: expected one time per row, got {x.shape[1]} columns")
+            return x[:, 0].astype(np.float64)
+    return None
+
+
+def read_table_and_clock(path):
+    """(T, d) float32 rows and their (T,) clock (a CSV time column, or a _timestamps file) or None."""
+    path = Path(path)
+    if path.suffix == ".csv":
+        x, clock = _read_csv(path)
+    else:
+        x, clock = read_table(path), None
+    return x, clock if clock is not None else read_clock(path)
+
+
 def read_table(path) -> np.ndarray:
     """actions/states file (.npy or .csv) -> (T, d) float32."""
     path = Path(path)
@@ -131,6 +159,11 @@ def read_table(path) -> np.ndarray:
         except Exception as e:
             raise DynamoError(f"{path}: unreadable .npy ({type(e).__name__}: {e})") from None
         return as_rows(x, str(path))
+    return _read_csv(path)[0]
+
+
+def _read_csv(path: Path):
+    """-> (rows without clock columns, the first timestamp/time/t column as float64 or None)."""
     lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
     if not lines:
         raise DynamoError(f"{path}: empty file")
@@ -144,11 +177,15 @@ def read_table(path) -> np.ndarray:
         x = np.array([[float(c) for c in ln.split(",")] for ln in body], dtype=np.float32).reshape(len(body), -1)
     except ValueError as e:
         raise DynamoError(f"{path}: not a numeric CSV ({e})") from None
+    clock = None
     if names is not None:
         if len(names) != x.shape[1]:
             raise DynamoError(f"{path}: header has {len(names)} columns, rows have {x.shape[1]}")
+        times = [i for i, n in enumerate(names) if n in TIME_COLUMNS]
+        if times:  # re-read the time column in float64: wall-clock seconds do not fit float32
+            clock = np.array([float(ln.split(",")[times[0]]) for ln in body], dtype=np.float64)
         x = x[:, [i for i, n in enumerate(names) if n not in CLOCK_COLUMNS]]
-    return x
+    return x, clock
 
 
 def _table(ep_dir: Path, stem: str) -> Path | None:
@@ -189,22 +226,84 @@ def _cameras_in(ep_dir: Path, table_stems: set[str]) -> dict[str, Path]:
     return cams
 
 
-def _read_camera(p: Path, size) -> np.ndarray:
+def _read_camera(p: Path, size):
+    """-> (frames (T, h, w, 3) uint8, clock (T,) seconds or None): a ``<camera>_timestamps`` file
+    if there is one, else a video's presentation times."""
+    clock = read_clock(p)
     if p.is_dir():
         files = sorted((q for q in p.iterdir() if q.suffix.lower() in IMAGE_EXTS), key=lambda q: natural_key(q.name))
-        return np.stack([resize_frame(read_image_file(q), size) for q in files])
+        return np.stack([resize_frame(read_image_file(q), size) for q in files]), clock
     if p.suffix.lower() in FRAME_ARRAY_EXTS:
         from dynamo.data.formats._common import resize_frames
 
-        return resize_frames(to_uint8_rgb(_load_frame_array(p), str(p)), size)
-    return read_video(p, size)
+        return resize_frames(to_uint8_rgb(_load_frame_array(p), str(p)), size), clock
+    frames, pts = read_video(p, size, with_times=True)
+    return frames, clock if clock is not None else pts
+
+
+def nearest(clock: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Index of the entry of sorted ``clock`` nearest to each ``t``."""
+    j = np.clip(np.searchsorted(clock, t), 1, max(len(clock) - 1, 1))
+    if len(clock) == 1:
+        return np.zeros(len(t), dtype=np.int64)
+    return np.where(np.abs(clock[j - 1] - t) <= np.abs(clock[j] - t), j - 1, j)
+
+
+def align(streams: list[tuple[str, int, np.ndarray | None]], fps: float | None, where: str,
+          ref_name: str = "the first stream") -> list[np.ndarray]:
+    """Row indices into every stream for the episode's steps.
+
+    ``streams`` = [(name, length, clock or None)], the first is the reference (camera 0). When all
+    lengths agree and no ``fps`` is asked for, rows pair up by index. Otherwise every stream needs a
+    clock: the steps are the reference's frames inside the span all streams cover, give or take half
+    a stream's spacing (subsampled to
+    ``fps`` if given: the frame nearest each t0 + k / fps), and each stream contributes its row
+    nearest in time. A stream with a gap longer than 1.5 of its usual spacing at a step is an error.
+    """
+    n0 = streams[0][1]
+    if fps is None and all(n == n0 for _, n, _ in streams):
+        return [np.arange(n0)] * len(streams)
+    untimed = [name for name, _, c in streams if c is None]
+    if untimed:
+        off = [(name, n) for name, n, c in streams if n != n0] or [(streams[0][0], n0)]
+        name, n = next(((nm, k) for nm, k in off if nm in untimed), off[0])
+        raise DynamoError(f"{name}: {n} rows but {ref_name} has {n0} frames; to align by time instead, every stream "
+                          f"needs timestamps and {Path(untimed[0]).name} has none (a {Path(untimed[0]).stem}_timestamps.npy, "
+                          "or a t/time/timestamp column in a CSV)")
+    for name, n, c in streams:
+        if len(c) != n:
+            raise DynamoError(f"{where}: {name} has {n} rows but {len(c)} timestamps")
+        if np.any(np.diff(c) < 0):
+            raise DynamoError(f"{where}: timestamps of {name} are not increasing")
+    ref = streams[0][2]
+    spacing = [float(np.median(np.diff(c))) if len(c) > 1 else np.inf for _, _, c in streams]
+    inside = np.ones(len(ref), dtype=bool)  # within every stream's span, give or take half its spacing
+    for (_, _, c), sp in zip(streams, spacing):
+        inside &= (ref >= c[0] - 0.5 * sp) & (ref <= c[-1] + 0.5 * sp)
+    steps = np.flatnonzero(inside)
+    if len(steps) == 0:
+        raise DynamoError(f"{where}: the streams' timestamps do not overlap")
+    if fps is not None:
+        t = ref[steps]
+        targets = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * fps + 1e-6)) + 1) / fps
+        steps = steps[np.unique(nearest(t, targets))]
+    out = []
+    for (name, n, c), sp in zip(streams, spacing):
+        idx = nearest(c, ref[steps])
+        gap = np.abs(c[idx] - ref[steps])
+        if np.any(gap > 1.5 * sp + 1e-6):
+            k = int(np.argmax(gap))
+            raise DynamoError(f"{where}: {name} has no row within {1.5 * sp:.4f}s of t={ref[steps][k]:.4f}s (a gap)")
+        out.append(idx)
+    return out
 
 
 class VideoFolderSource:
     format = "video"
 
-    def __init__(self, src, cameras=None, action_key=None, state_key=None, image_size=None):
+    def __init__(self, src, cameras=None, action_key=None, state_key=None, image_size=None, fps=None):
         self.root = Path(src)
+        self.fps = fps
         if not self.root.is_dir():
             raise DynamoError(f"{self.root}: not a folder (expected one sub-folder per episode)")
         self.size = image_size
@@ -242,7 +341,7 @@ class VideoFolderSource:
             p = _table(d, s)
             if p is None:
                 raise DynamoError(f"{d}: no {what} file {s}.npy|.csv")
-            out.append((p, read_table(p)))
+            out.append((p, *read_table_and_clock(p)))
         return out
 
     def __iter__(self):
@@ -251,14 +350,17 @@ class VideoFolderSource:
             actions = self._tables(d, self.action_stems, "action")
             states = self._tables(d, self.state_stems, "state")
             found = _cameras_in(d, table_stems)
-            views = []
+            views, streams = [], []
             for c in self.cameras:
                 if c not in found:
                     raise DynamoError(f"{d}: camera {c!r} is not there (found: {sorted(found)})")
-                views.append(_read_camera(found[c], self.size))
-            T = len(views[0])
-            for p, x in actions + states:
-                if len(x) != T:
-                    raise DynamoError(f"{p}: {len(x)} rows but camera {self.cameras[0]!r} has {T} frames")
-            yield Episode(name=str(d), views=views, action=concat_rows([x for _, x in actions]),
-                          state=concat_rows([x for _, x in states]))
+                frames, clock = _read_camera(found[c], self.size)
+                views.append(frames)
+                streams.append((str(found[c]), len(frames), clock))
+            streams += [(str(p), len(x), clock) for p, x, clock in actions + states]
+            idx = align(streams, self.fps, str(d), f"camera {self.cameras[0]!r}")
+            V = len(views)
+            views = [v[i] for v, i in zip(views, idx[:V])]
+            tables = [x[i] for (_, x, _), i in zip(actions + states, idx[V:])]
+            yield Episode(name=str(d), views=views, action=concat_rows(tables[:len(actions)]),
+                          state=concat_rows(tables[len(actions):]))
