@@ -18,6 +18,17 @@ for ``--action-key`` / ``--state-key`` concatenates those files column-wise, e.g
 release's ``--state-key robot0_joint_pos,robot0_eef,robot0_gripper_qpos,object_states``. CSV files may
 have a header row; columns named timestamp / time / t / frame / frame_index / index are dropped
 (clocks, not actions).
+
+Streams recorded at different rates (e.g. a 30 Hz camera, a 60 Hz hand, a 50 Hz arm) are aligned by
+time when their lengths differ (or ``--fps`` is given): every stream then needs a clock in seconds, on
+one shared time base::
+
+        <camera>_timestamps.npy | .csv   (T,) per camera; a video without one uses its frame times
+        actions.csv with a t / time / timestamp column, or actions_timestamps.npy (same for states)
+
+The episode's steps are camera 0's frames inside the span all streams cover; every other stream gives
+the row nearest in time (an error if it has a gap of more than 1.5 of its usual spacing there).
+``--fps F`` keeps the frame nearest each t0 + k / F (e.g. the paper's 4 Hz Allegro / 10 Hz xArm rates).
 """
 
 from __future__ import annotations
