@@ -3,7 +3,8 @@
     OMP_NUM_THREADS=1 python benchmarks/import_formats.py [--episodes 12 --length 50 --size 96]
 
 Each figure is the best of three runs (the machine may be shared: compare rows of one run). Every
-dataset has the same episodes (2 cameras where the format allows, size x size RGB, 3-d action, 5-d state); "frames" counts time steps (one step = one frame per camera). Video formats pay for
+dataset has the same episodes (2 cameras where the format allows, size x size RGB, 3-d action, 5-d
+state); steps/s counts time steps, frames/s every camera's frame (steps x views). Video formats pay for
 decoding (h264 via PyAV; LeRobot v3.0 with AV1 as LeRobot writes it), all pay for the store's lz4
 compression. The memory line imports the same LeRobot dataset at 1x and 4x the number of episodes in
 fresh processes and prints both peak RSS values: streaming means they should be about equal.
