@@ -367,3 +367,16 @@ def test_untimed_streams_of_different_lengths_fail(root):
     (d / "states_timestamps.npy").unlink()
     np.save(d / "states.npy", np.zeros((20, 1), np.float32))
     _fails("video", root / "untimed", root / "untimed.out", r"states\.npy: 20 rows but camera 'front' has 12 frames")
+
+
+def test_zarr_zip_validates_and_copies(root):
+    import zarr
+
+    eps = F.make_dp_zarr(root / "z.zarr", keys=("img",))
+    zs = zarr.ZipStore(str(root / "z.zarr.zip"), mode="w")
+    zarr.copy_store(zarr.open_group(str(root / "z.zarr"), mode="r").store, zs)
+    zs.close()
+    from dynamo.data.formats.zarr_dp import validate
+
+    assert validate(root / "z.zarr.zip")["episodes"] == 3
+    check_round_trip(import_dataset("zarr", root / "z.zarr.zip", root / "z.out", progress=False), eps, state=False)
