@@ -1,1 +1,63 @@
+"""Policy heads on frozen embeddings: VQ-BeT, Diffusion Policy, MLP with action chunking, kNN (VINN).
 
+- :mod:`dynamo.policies.base` — the shared interface (config, windows, training loop, save/load)
+- :mod:`dynamo.policies.cache` — embedding cache beside the dataset (``--encoder state``: ground-truth state)
+- :mod:`dynamo.policies.deploy` — ``load_policy(dir)``: encoder + head + history + action queue
+- one folder per policy with ``configuration.py`` (dataclass + per-env presets) and ``modeling.py``
+
+:func:`train_policy` is what ``dynamo train-policy`` runs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dynamo.policies.base import POLICIES, fit, load_model, make_config, make_policy, save_policy  # noqa: F401
+
+
+def train_policy(data, encoder: str, policy: str, out, env: str | None = None, overrides: dict | None = None,
+                 device: str = "cpu", progress: bool = True, tensorboard: bool = True) -> dict:
+    """Features of ``data`` under ``encoder`` -> train ``policy`` (env preset + overrides) -> write ``out``.
+
+    ``out`` holds policy.safetensors, policy.json (config, encoder spec + hash, image size, env, training logs) and
+    tb/ (TensorBoard). The folder is built beside ``out`` and renamed into place at the end (atomic).
+    Returns the summary written into policy.json.
+    """
+    import time
+
+    from dynamo import DynamoError
+    from dynamo.data.store import EpisodeStore
+    from dynamo.policies.base import Windows
+    from dynamo.policies.cache import store_features
+    from dynamo.utils import atomic_path, seed_everything
+
+    store = EpisodeStore(data)
+    if not store.has_action:
+        raise DynamoError(f"{data}: no data/action to imitate")
+    overrides = dict(overrides or {})
+    proprio = int(overrides.get("proprio_dims") or 0)
+    t0 = time.time()
+    feats, info = store_features(store, encoder, proprio_dims=proprio, device=device, progress=progress)
+    t_feat = time.time() - t0
+    actions = store.array("action")
+    cfg = make_config(policy, env, **overrides)
+    cfg.obs_dim, cfg.action_dim = int(feats.shape[1]), int(actions.shape[1])
+    seed_everything(cfg.seed)
+    model = make_policy(policy, cfg)
+    windows = Windows(feats, actions, store.episode_ends, cfg.obs_horizon, cfg.pred_horizon)
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        tmp.mkdir(parents=True)
+        t1 = time.time()
+        logs = fit(model, windows, log_dir=(tmp / "tb") if tensorboard else None, progress=progress)
+        summary = {
+            **info, "env": env, "data": str(Path(data).resolve()), "n_episodes": store.n_episodes,
+            "n_steps": store.n_steps, "train_seconds": round(time.time() - t1, 2),
+            "feature_seconds": round(t_feat, 2), "logs": {k: float(v) for k, v in logs.items()},
+        }
+        save_policy(model, tmp, summary)
+        if out.exists():
+            import shutil
+
+            shutil.rmtree(out)
+    return summary

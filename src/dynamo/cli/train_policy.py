@@ -1,0 +1,70 @@
+"""dynamo train-policy: a policy head on frozen embeddings (or the ground-truth state) of a dataset."""
+
+from __future__ import annotations
+
+import json
+
+from dynamo import DynamoError
+
+
+def add_parser(sub):
+    p = sub.add_parser("train-policy", help="train VQ-BeT / Diffusion Policy / MLP / kNN on frozen embeddings",
+                       description="Encode DATA once with the frozen encoder (cached beside DATA), train a policy "
+                                   "head, write POLICY (policy.safetensors + policy.json + tb/).")
+    p.add_argument("--encoder", required=True, help="RUN dir | random[:SEED] | imagenet:PATH | NAME:PATH | state")
+    p.add_argument("--data", required=True, help="episode store with actions")
+    p.add_argument("--policy", required=True, choices=["vqbet", "diffusion", "mlp", "knn"])
+    p.add_argument("--out", required=True, help="policy folder to write")
+    p.add_argument("--env", default=None, help="preset of Tables 11-13 (pusht, blockpush, kitchen, libero, pusht-state)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--epochs", type=int, default=None)
+    g.add_argument("--steps", type=int, default=None)
+    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--proprio", type=int, default=None, metavar="K",
+                   help="append the first K state dims to the features (Push-T agent position: 2); off by default")
+    p.add_argument("--goal", action="store_true", help="goal-conditioned (goal = the episode's last frame)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="any config field, e.g. --set pred_horizon=8 --set action_horizon=4 (JSON values)")
+    p.add_argument("--device", default=None)
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the training summary as JSON (last line)")
+    p.set_defaults(func=run)
+
+
+def parse_sets(items: list[str]) -> dict:
+    out = {}
+    for it in items:
+        if "=" not in it:
+            raise DynamoError(f"--set {it}: expected KEY=VALUE")
+        k, v = it.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip()] = v
+    return out
+
+
+def run(args) -> int:
+
+    from dynamo.policies import train_policy
+    from dynamo.utils import default_device
+
+    env = args.env
+    overrides = parse_sets(args.set)
+    for k, v in [("epochs", args.epochs), ("steps", args.steps), ("batch_size", args.batch_size), ("lr", args.lr),
+                 ("seed", args.seed), ("proprio_dims", args.proprio)]:
+        if v is not None:
+            overrides[k] = v
+    if args.goal:
+        overrides["goal_conditioned"] = True
+    summary = train_policy(args.data, args.encoder, args.policy, args.out, env=env, overrides=overrides,
+                           device=args.device or default_device(), progress=not args.no_progress)
+    print(f"dynamo train-policy: wrote {args.out} ({args.policy} on {summary['encoder']}, "
+          f"{summary['logs'].get('steps', 0)} steps in {summary['train_seconds']} s)")
+    if args.json:
+        from dynamo.cli import print_json
+
+        print_json({"out": str(args.out), "policy": args.policy, **summary})
+    return 0

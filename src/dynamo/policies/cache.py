@@ -1,0 +1,132 @@
+"""Embedding cache: encode a store once with a frozen encoder, keep the result beside the dataset.
+
+Layout: for a store at ``DATA`` the cache lives in the sibling folder ``DATA.embeddings/``::
+
+    DATA.embeddings/<key>.npy     (N, V*E) float32   embeddings of every step, views concatenated per frame
+    DATA.embeddings/<key>.json    what the key stands for (encoder spec, weights hash, image size, views, steps)
+
+``key`` hashes the encoder's ``weights_hash``, the image size, the store's views and its episode boundaries, so a
+changed encoder (new checkpoint, new weights) or a changed dataset gets a fresh file; each file is written
+atomically. Encoding is batched, without gradients, under bf16 autocast where ``dynamo.utils.bf16_supported`` says
+the device is fast at it (results are stored as float32).
+
+``--encoder state`` is not an encoder: :func:`store_features` then returns the dataset's ground-truth state.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dynamo import DynamoError
+
+CACHE_FORMAT = 1
+STATE = "state"
+
+
+def autocast(device: str):
+    from dynamo.utils import bf16_supported
+
+    dev = str(device).split(":")[0]
+    if bf16_supported(str(device)):
+        return torch.autocast(dev, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+@torch.no_grad()
+def encode_frames(encoder, frames: np.ndarray | torch.Tensor, device: str = "cpu") -> np.ndarray:
+    """frames (B, V, H, W, 3) uint8 -> (B, V*E) float32, every view through the same frozen encoder."""
+    x = torch.as_tensor(np.asarray(frames))
+    B, V = x.shape[:2]
+    x = x.to(device).permute(0, 1, 4, 2, 3).flatten(0, 1)          # (B*V, 3, H, W)
+    with autocast(device):
+        z = encoder(x)
+    return z.float().reshape(B, V * z.shape[-1]).cpu().numpy()
+
+
+def cache_key(store, encoder) -> str:
+    ident = {
+        "format": CACHE_FORMAT,
+        "weights_hash": str(getattr(encoder, "weights_hash", "")),
+        "image": list(store.image_shape),
+        "views": list(store.views),
+        "episode_ends": hashlib.sha256(np.asarray(store.episode_ends, np.int64).tobytes()).hexdigest()[:16],
+    }
+    if not ident["weights_hash"]:
+        raise DynamoError("embedding cache: the encoder has no weights_hash (load it with dynamo.encoders.load_encoder)")
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def cache_dir(store) -> Path:
+    return Path(store.path).parent / (Path(store.path).name + ".embeddings")
+
+
+def cache_path(store, encoder) -> Path:
+    return cache_dir(store) / f"{cache_key(store, encoder)}.npy"
+
+
+def embed_store(store, encoder, batch_size: int = 64, device: str = "cpu", use_cache: bool = True,
+                progress: bool = False) -> np.ndarray:
+    """(N, V*E) embeddings of every step of ``store``, from the cache when the key matches."""
+    from tqdm.auto import tqdm
+
+    from dynamo.utils import atomic_path, write_json
+
+    path = cache_path(store, encoder)
+    if use_cache and path.is_file():
+        try:
+            z = np.load(path)
+            if z.shape[0] == store.n_steps:
+                return z
+        except (ValueError, OSError):
+            pass  # a corrupt cache file: recompute it
+    encoder = encoder.to(device).eval()
+    out = []
+    for s in tqdm(range(0, store.n_steps, batch_size), desc="encode", disable=not progress, leave=False):
+        out.append(encode_frames(encoder, store.frames(s, min(s + batch_size, store.n_steps)), device))
+    z = np.concatenate(out, 0).astype(np.float32)
+    if use_cache:
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as f:
+                np.save(f, z)
+        write_json(path.with_suffix(".json"), {
+            "encoder": str(getattr(encoder, "spec", "")), "weights_hash": str(getattr(encoder, "weights_hash", "")),
+            "image": list(store.image_shape), "views": list(store.views), "steps": store.n_steps,
+            "shape": list(z.shape),
+        })
+    return z
+
+
+def store_features(store, encoder_spec: str, proprio_dims: int = 0, device: str = "cpu", batch_size: int = 64,
+                   progress: bool = False) -> tuple[np.ndarray, dict]:
+    """Per-step policy inputs for a store: (N, D) features and a dict describing them (for policy.json).
+
+    ``encoder_spec == "state"`` gives the ground-truth state; otherwise the cached embeddings of the encoder loaded
+    from the spec. ``proprio_dims`` > 0 appends the first k state dims (proprioception) to the features.
+    """
+    if encoder_spec == STATE:
+        if not store.has_state:
+            raise DynamoError(f"{store.path}: --encoder state needs data/state in the dataset")
+        feats = store.array("state")
+        info = {"encoder": STATE, "embed_dim": int(feats.shape[1]), "weights_hash": STATE}
+    else:
+        from dynamo.encoders import load_encoder
+
+        enc = load_encoder(encoder_spec, device=device)
+        feats = embed_store(store, enc, batch_size=batch_size, device=device, progress=progress)
+        spec = encoder_spec
+        if Path(spec).is_dir():
+            spec = str(Path(spec).resolve())
+        info = {"encoder": spec, "embed_dim": int(enc.embed_dim) if hasattr(enc, "embed_dim") else None,
+                "weights_hash": enc.weights_hash}
+    if proprio_dims:
+        if not store.has_state:
+            raise DynamoError(f"{store.path}: proprioception needs data/state in the dataset")
+        feats = np.concatenate([feats, store.array("state")[:, :proprio_dims]], 1)
+    info.update({"image_size": list(store.image_shape), "n_views": store.n_views, "proprio_dims": int(proprio_dims)})
+    return feats.astype(np.float32), info

@@ -1,0 +1,42 @@
+"""Diffusion Policy (Chi et al. 2023), transformer noise-prediction network: Table 12 of the DynaMo paper."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from dynamo.policies.base import PolicyConfig
+
+
+@dataclass
+class DiffusionConfig(PolicyConfig):
+    # Table 12 (Push-T): observation horizon 2, prediction horizon 10, action horizon 8, lr 1e-4, batch 256, wd 0
+    obs_horizon: int = 2
+    pred_horizon: int = 10
+    action_horizon: int = 8
+    batch_size: int = 256
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    # noise-prediction transformer (Diffusion Policy's Push-T defaults)
+    n_layer: int = 8
+    n_head: int = 4
+    n_emb: int = 256
+    p_drop_emb: float = 0.0
+    p_drop_attn: float = 0.01
+    causal_attn: bool = True
+    # DDPM (diffusers): 100 steps, squaredcos_cap_v2, epsilon prediction
+    num_train_timesteps: int = 100
+    num_inference_steps: int = 100
+    beta_schedule: str = "squaredcos_cap_v2"
+    prediction_type: str = "epsilon"
+    clip_sample: bool = True
+    # EMA of the weights (Diffusion Policy's EMAModel: decay = 1 - (1 + step)^-power, capped)
+    ema_power: float = 0.75
+    ema_max_decay: float = 0.9999
+
+
+PRESETS = {
+    "pusht": dict(obs_horizon=2, pred_horizon=10, action_horizon=8, batch_size=256, lr=1e-4, weight_decay=0.0),
+    # CPU-sized variant used for the Push-T state reference runs (1 thread, minutes)
+    "pusht-state": dict(obs_horizon=2, pred_horizon=10, action_horizon=8, batch_size=256, lr=1e-3,
+                        weight_decay=0.0, n_layer=4, n_emb=128, num_inference_steps=100),
+}

@@ -1,0 +1,47 @@
+"""VQ-BeT (Lee et al. 2024): residual-VQ action tokens + a GPT prior. Table 11 of the DynaMo paper as presets."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from dynamo.policies.base import PolicyConfig
+
+
+@dataclass
+class VQBeTConfig(PolicyConfig):
+    # window (obs_horizon) / prediction window (pred_horizon), Push-T row of Table 11
+    obs_horizon: int = 5
+    pred_horizon: int = 5
+    action_horizon: int = 5           # the whole predicted chunk is executed
+    # phase 1: residual VQ-VAE over action chunks
+    vq_groups: int = 2                # residual quantizer layers ("groups"): primary + secondary code
+    vq_codes: int = 16                # codebook size per layer
+    vq_dim: int = 256                 # latent size
+    vq_hidden: int = 128              # MLP encoder / decoder width
+    vq_decay: float = 0.9             # EMA decay of the codebook
+    vqvae_steps: int | None = None    # phase-1 steps (None: a quarter of the total steps, at least 200)
+    vqvae_lr: float = 1e-3
+    # phase 2: GPT prior over the observation window
+    n_layer: int = 6
+    n_head: int = 6
+    n_embd: int = 120
+    dropout: float = 0.1
+    focal_gamma: float = 2.0
+    primary_code_weight: float = 5.0
+    secondary_code_weight: float = 0.5
+    offset_weight: float = 100.0      # L1 offset loss on normalised actions
+    temperature: float = 1.0          # code sampling temperature at inference (0: argmax)
+    # Table 11, Push-T
+    batch_size: int = 512
+    lr: float = 5.5e-5
+    weight_decay: float = 2e-4
+
+
+# Table 11 (window, prediction window, lr, weight decay, batch; epochs are set on the command line)
+PRESETS = {
+    "kitchen": dict(batch_size=2048, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4),
+    "blockpush": dict(batch_size=64, obs_horizon=3, pred_horizon=1, action_horizon=1, lr=1e-4, weight_decay=0.0),
+    "pusht": dict(batch_size=512, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5.5e-5, weight_decay=2e-4),
+    "libero": dict(batch_size=64, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4,
+                   goal_conditioned=True),
+}

@@ -1,0 +1,152 @@
+"""VQ-BeT: a residual VQ-VAE tokenises action chunks, a GPT over the observation window predicts the tokens.
+
+Phase 1 (VQ-VAE, then frozen):   z = enc(A) ,  (c_1, c_2) = ResidualVQ(z) ,  A_hat = dec(e_1[c_1] + e_2[c_2])
+    loss = |A - A_hat|_1 + commitment,  A = a_{s..s+p-1} (normalised) for every step s of the window.
+Phase 2 (prior): GPT over [goal?, o_{t-h+1}, ..., o_t] (causal); at each observation position s
+    code head   -> logits over the C codes of each of the G residual layers           (G, C)
+    offset head -> an action-chunk offset per layer and code                        (G, C, p*da)
+    loss = 5 * focal(c_1) + 0.5 * focal(c_2) + w_off * |A - (dec(sum_g e_g[c_g]) + sum_g off_g[c_g])|_1
+with the true codes c_g of A (focal loss gamma 2). At inference the codes of the last position are sampled from the
+code head's softmax (per layer), and the chunk is dec(sum_g e_g[c_g]) + sum_g off_g[c_g].
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from dynamo.policies.base import Phase, Policy
+from dynamo.policies.mlp.modeling import mlp
+from dynamo.policies.vqbet.configuration import VQBeTConfig
+
+
+def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float) -> torch.Tensor:
+    """mean of -(1 - p_t)^gamma log p_t ; logits (B, C), target (B,)."""
+    logp = F.log_softmax(logits, dim=-1).gather(1, target[:, None]).squeeze(1)
+    return (-(1 - logp.exp()).pow(gamma) * logp).mean()
+
+
+class ActionVQVAE(nn.Module):
+    def __init__(self, c: VQBeTConfig):
+        super().__init__()
+        from vector_quantize_pytorch import ResidualVQ
+
+        d = c.pred_horizon * c.action_dim
+        self.encoder = mlp(d, c.vq_hidden, 2, c.vq_dim)
+        self.decoder = mlp(c.vq_dim, c.vq_hidden, 2, d)
+        self.rvq = ResidualVQ(dim=c.vq_dim, num_quantizers=c.vq_groups, codebook_size=c.vq_codes, decay=c.vq_decay,
+                              kmeans_init=True, kmeans_iters=10)
+        self.chunk = (c.pred_horizon, c.action_dim)
+
+    def loss(self, a: torch.Tensor) -> tuple[torch.Tensor, dict]:      # a (B, p, da)
+        z = self.encoder(a.flatten(1))[:, None]                           # (B, 1, dim)
+        q, _, commit = self.rvq(z)
+        rec = self.decoder(q[:, 0]).view_as(a)
+        l1 = F.l1_loss(rec, a)
+        return l1 + commit.sum(), {"recon_l1": float(l1.detach())}
+
+    @torch.no_grad()
+    def codes(self, a: torch.Tensor) -> torch.Tensor:                  # (B, p, da) -> (B, G) int64
+        _, idx, _ = self.rvq(self.encoder(a.flatten(1))[:, None])
+        return idx[:, 0]
+
+    def decode(self, idx: torch.Tensor) -> torch.Tensor:                  # (B, G) -> (B, p, da)
+        z = self.rvq.get_output_from_indices(idx[:, None])[:, 0]         # sum_g e_g[c_g]   (B, dim)
+        return self.decoder(z).view(len(idx), *self.chunk)
+
+
+class GPT(nn.Module):
+    """A small causal transformer (pre-norm) over a token sequence (B, T, n_embd)."""
+
+    def __init__(self, n_layer: int, n_head: int, n_embd: int, max_len: int, dropout: float):
+        super().__init__()
+        self.pos = nn.Parameter(torch.zeros(1, max_len, n_embd))
+        layer = nn.TransformerEncoderLayer(n_embd, n_head, 4 * n_embd, dropout, activation="gelu", batch_first=True,
+                                           norm_first=True)
+        self.blocks = nn.TransformerEncoder(layer, n_layer, enable_nested_tensor=False)
+        self.ln = nn.LayerNorm(n_embd)
+        self.drop = nn.Dropout(dropout)
+        nn.init.normal_(self.pos, std=0.02)
+
+    def forward(self, x):
+        T = x.shape[1]
+        mask = torch.triu(torch.full((T, T), float("-inf"), device=x.device), 1)
+        return self.ln(self.blocks(self.drop(x + self.pos[:, :T]), mask=mask, is_causal=True))
+
+
+class VQBeTPolicy(Policy):
+    name = "vqbet"
+    config_class = VQBeTConfig
+
+    def __init__(self, config: VQBeTConfig):
+        super().__init__(config)
+        c = config
+        self.vqvae = ActionVQVAE(c)
+        self.obs_proj = nn.Linear(c.obs_dim, c.n_embd)
+        self.gpt = GPT(c.n_layer, c.n_head, c.n_embd, c.obs_horizon + int(c.goal_conditioned), c.dropout)
+        G, C, P = c.vq_groups, c.vq_codes, c.pred_horizon * c.action_dim
+        self.code_head = mlp(c.n_embd, 256, 1, G * C)
+        self.offset_head = mlp(c.n_embd, 256, 1, G * C * P)
+
+    # -- phases
+    def phases(self, total_steps):
+        c = self.config
+        n1 = c.vqvae_steps if c.vqvae_steps is not None else max(200, total_steps // 4)
+        prior = [p for n, p in self.named_parameters() if not n.startswith("vqvae.")]
+
+        def freeze():
+            self.vqvae.eval()
+            for p in self.vqvae.parameters():
+                p.requires_grad_(False)
+
+        return [
+            Phase("vqvae", n1, list(self.vqvae.parameters()), self._vqvae_loss, c.vqvae_lr, 0.0),
+            Phase("prior", total_steps, prior, self.compute_loss, c.lr, c.weight_decay, before=freeze),
+        ]
+
+    def _vqvae_loss(self, batch):
+        return self.vqvae.loss(batch["action"].flatten(0, 1))              # every chunk of the window
+
+    def _heads(self, obs, goal):                                          # -> logits (B, h, G, C), offsets (B, h, G, C, p, da)
+        c = self.config
+        x = self.obs_proj(obs)                                            # (B, h, E)
+        if c.goal_conditioned:
+            x = torch.cat([self.obs_proj(goal)[:, None], x], 1)
+        y = self.gpt(x)[:, -obs.shape[1]:]                                # outputs at the observation positions
+        B, h = obs.shape[:2]
+        logits = self.code_head(y).view(B, h, c.vq_groups, c.vq_codes)
+        offsets = self.offset_head(y).view(B, h, c.vq_groups, c.vq_codes, c.pred_horizon, c.action_dim)
+        return logits, offsets
+
+    def compute_loss(self, batch):
+        c = self.config
+        self.vqvae.eval()
+        a = batch["action"]                                               # (B, h, p, da)
+        B, h = a.shape[:2]
+        codes = self.vqvae.codes(a.flatten(0, 1))                         # (B*h, G) true codes
+        logits, offsets = self._heads(batch["obs"], batch["goal"])
+        logits, offsets = logits.flatten(0, 1), offsets.flatten(0, 1)     # (B*h, G, C), (B*h, G, C, p, da)
+        l1 = focal_loss(logits[:, 0], codes[:, 0], c.focal_gamma)
+        l2 = focal_loss(logits[:, 1], codes[:, 1], c.focal_gamma) if c.vq_groups > 1 else logits.new_zeros(())
+        g = torch.arange(c.vq_groups)
+        off = offsets[torch.arange(B * h)[:, None], g[None], codes].sum(1)  # (B*h, p, da)
+        with torch.no_grad():
+            centers = self.vqvae.decode(codes)
+        off_loss = F.l1_loss(centers + off, a.flatten(0, 1))
+        loss = c.primary_code_weight * l1 + c.secondary_code_weight * l2 + c.offset_weight * off_loss
+        return loss, {"focal_primary": float(l1.detach()), "focal_secondary": float(l2.detach()),
+                      "offset_l1": float(off_loss.detach())}
+
+    def predict_chunk(self, obs, goal):
+        c = self.config
+        logits, offsets = self._heads(obs, goal)
+        logits, offsets = logits[:, -1], offsets[:, -1]                   # (B, G, C), (B, G, C, p, da)
+        if c.temperature > 0:
+            probs = torch.softmax(logits / c.temperature, -1)
+            codes = torch.multinomial(probs.flatten(0, 1), 1).view(len(obs), c.vq_groups)
+        else:
+            codes = logits.argmax(-1)
+        g = torch.arange(c.vq_groups)
+        off = offsets[torch.arange(len(obs))[:, None], g[None], codes].sum(1)
+        return self.vqvae.decode(codes) + off

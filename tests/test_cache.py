@@ -1,0 +1,62 @@
+"""Embedding cache: encoded once beside the dataset, keyed by the encoder's weights, views concatenated."""
+
+import numpy as np
+import torch
+
+from dynamo.encoders import SmallCNNEncoder, load_encoder, save_encoder
+from dynamo.policies.cache import cache_dir, cache_path, embed_store, encode_frames, store_features
+
+
+def make_run(path, seed):
+    torch.manual_seed(seed)
+    save_encoder(SmallCNNEncoder(embed_dim=8, width=8), path, {"arch": "small_cnn", "arch_kwargs": {"embed_dim": 8, "width": 8}})
+    return path
+
+
+def test_cache_written_reused_and_recomputed_when_encoder_changes(tmp_path, toy_store, monkeypatch):
+    import dynamo.policies.cache as cache
+
+    run = make_run(tmp_path / "run", 0)
+    enc = load_encoder(str(run))
+    z = embed_store(toy_store, enc, batch_size=16)
+    assert z.shape == (toy_store.n_steps, 8) and z.dtype == np.float32
+    path = cache_path(toy_store, enc)
+    assert path.is_file() and path.parent == cache_dir(toy_store) == toy_store.path.parent / "toy32.embeddings"
+    assert path.with_suffix(".json").is_file()
+    # matches a direct encoding of the frames
+    direct = encode_frames(enc, toy_store.frames(0, 5))
+    assert np.allclose(z[:5], direct, atol=1e-5)
+
+    # second call: read from the cache, nothing encoded
+    calls = []
+    real = cache.encode_frames
+    monkeypatch.setattr(cache, "encode_frames", lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert np.array_equal(embed_store(toy_store, load_encoder(str(run))), z)
+    assert calls == []
+
+    # the run's weights change (a new checkpoint in the same folder): another key, recomputed
+    make_run(run, 1)
+    enc2 = load_encoder(str(run))
+    assert enc2.weights_hash != enc.weights_hash and cache_path(toy_store, enc2) != path
+    z2 = embed_store(toy_store, enc2)
+    assert calls and not np.allclose(z2, z)
+    assert len(list(cache_dir(toy_store).glob("*.npy"))) == 2
+
+
+def test_views_concatenated_per_frame(tmp_path, toy_store_2v):
+    enc = load_encoder(str(make_run(tmp_path / "run", 0)))
+    z = embed_store(toy_store_2v, enc, use_cache=False)
+    assert z.shape == (toy_store_2v.n_steps, 16)
+    fr = toy_store_2v.frames(0, 3)                                  # (3, 2, H, W, 3)
+    v0 = encode_frames(enc, fr[:, :1])
+    v1 = encode_frames(enc, fr[:, 1:])
+    assert np.allclose(z[:3], np.concatenate([v0, v1], 1), atol=1e-5)
+    assert not list(cache_dir(toy_store_2v).glob("*.npy"))          # use_cache=False writes nothing
+
+
+def test_state_encoder_and_proprio(toy_store):
+    feats, info = store_features(toy_store, "state")
+    assert np.array_equal(feats, toy_store.array("state")) and info["encoder"] == "state"
+    feats_p, info_p = store_features(toy_store, "state", proprio_dims=2)
+    assert feats_p.shape[1] == feats.shape[1] + 2 and np.array_equal(feats_p[:, -2:], feats[:, :2])
+    assert info_p["image_size"] == [32, 32] and info_p["n_views"] == 1
