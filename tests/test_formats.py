@@ -380,3 +380,25 @@ def test_zarr_zip_validates_and_copies(root):
 
     assert validate(root / "z.zarr.zip")["episodes"] == 3
     check_round_trip(import_dataset("zarr", root / "z.zarr.zip", root / "z.out", progress=False), eps, state=False)
+
+
+def test_interrupted_or_failed_overwrite_keeps_old_output(root, monkeypatch):
+    import dynamo.data.formats.hdf5 as H
+
+    F.make_robomimic(root / "ok.hdf5", lengths=(4, 5, 6))
+    out = root / "keep.out"
+    first = import_dataset("hdf5", root / "ok.hdf5", out, progress=False)
+    n = first.n_steps
+    real_iter = H.HDF5Source.__iter__
+
+    def interrupted(self):
+        for i, ep in enumerate(real_iter(self)):
+            if i == 1:
+                raise KeyboardInterrupt
+            yield ep
+
+    monkeypatch.setattr(H.HDF5Source, "__iter__", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        import_dataset("hdf5", root / "ok.hdf5", out, overwrite=True, progress=False)
+    assert EpisodeStore(out).n_steps == n  # the old store is untouched ...
+    assert not out.with_name(out.name + ".partial").exists()  # ... and the partial one is gone

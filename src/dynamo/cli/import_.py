@@ -16,13 +16,24 @@ from pathlib import Path
 from dynamo import DynamoError
 
 
+LAYOUTS = """layouts read (full details: pydoc dynamo.data.formats.<lerobot|zarr_dp|hdf5|video>):
+  lerobot  meta/info.json + data/**.parquet + videos/**.mp4 (v2.0/v2.1: one file per episode;
+           v3.0: packed files, offsets in meta/episodes/*.parquet); image features in parquet work too
+  zarr     data/<camera> (N,H,W,3), data/action, data/<state keys>, meta/episode_ends (Diffusion Policy)
+  hdf5     data/demo_<n>/{actions, states, obs/<cam>_image|_rgb} (robomimic, LIBERO);
+           episode_<n>/{observations, actions} (Minari); observations + actions + terminals/timeouts (D4RL)
+  video    SRC/**/<episode>/{actions.npy|csv, [states.npy|csv], <cam>.mp4 | <cam>/*.png | <cam>.npy};
+           streams of different rates are aligned by <name>_timestamps.npy or a CSV time column
+"""
+
+
 def add_parser(sub):
     from dynamo.data.formats import FORMATS
 
     import argparse
 
     p = sub.add_parser("import", help="convert a LeRobot / zarr / HDF5 / video-folder dataset into an episode store",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__, epilog=LAYOUTS, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("format", choices=list(FORMATS), help="source layout")
     p.add_argument("src", help="source dataset (folder or file)")
     p.add_argument("--out", help="output store folder (required except for `zarr`, which then only validates)")
