@@ -299,8 +299,17 @@ class Trainer:
                 tb.close()
             logf.close()
         if self.ddp:
-            dist.barrier()
+            last["replica_max_diff"] = self._replica_max_diff()
         return last
+
+    def _replica_max_diff(self) -> float:
+        """Largest difference of any parameter between this rank and rank 0 (DDP keeps replicas identical)."""
+        flat = torch.cat([p.detach().float().reshape(-1) for p in self.objective.parameters()]).to(self.device)
+        ref = flat.clone()
+        dist.broadcast(ref, src=0)
+        diff = (flat - ref).abs().max()
+        dist.all_reduce(diff, op=dist.ReduceOp.MAX)
+        return float(diff)
 
 
 def pretrain(cfg: PretrainConfig, data, run, resume: bool = False, device=None, progress=True, log=print) -> dict:

@@ -21,6 +21,8 @@ VERBS = [
     "probe",          # frozen embeddings -> state probes, kNN error (Fig. 2 as numbers)
     "train_policy",   # frozen embeddings -> policy                     (verb: train-policy)
     "eval",           # rollouts with the benchmark's metric, videos
+    "eval_offline",   # held-out demonstrations: action error per dimension, plots  (verb: eval-offline)
+    "export",         # encoder + policy as TorchScript / ONNX for a robot loop
     "reproduce",      # the paper's tables
     "quickstart",     # the main job on the embedded toy world
 ]

@@ -1,0 +1,67 @@
+"""dynamo pretrain: train an encoder with DynaMo (or a baseline objective) on a store."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dynamo import DynamoError
+
+
+def add_parser(sub):
+    p = sub.add_parser("pretrain", help="pretrain a visual encoder (DynaMo or a baseline) on demonstrations",
+                       description="Pretrain an encoder on a dataset. Presets carry the paper's hyperparameters "
+                                   "(Tables 7-10); any field can be overridden with --set FIELD=VALUE.")
+    p.add_argument("--data", required=True, help="episode store (zarr folder)")
+    p.add_argument("--preset", default="pusht", help="pusht | kitchen | blockpush | libero | xarm_kitchen | *_ft | toy")
+    p.add_argument("--method", default="dynamo", help="dynamo | byol | byol_t | moco | tcn_sv | tcn_mv | mae | rpt | inverse_gt | dynamo_gt")
+    p.add_argument("--ablation", default=None, help="Table 5: no_forward | no_inverse | no_bottleneck | no_cov | no_stopgrad | short_context")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--epochs", type=float, default=None)
+    g.add_argument("--steps", type=int, default=None)
+    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--arch", default=None, help="resnet18 (default) | small_cnn | vit_*")
+    p.add_argument("--init", default=None, help="random (default) or imagenet:PATH to fine-tune torchvision ImageNet weights")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override any config field")
+    p.add_argument("--out", default=None, help="run folder (default runs/<preset>-<method>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--device", default=None)
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the final scalars as one JSON line")
+    p.set_defaults(func=run)
+
+
+def config_from_args(args):
+    from dynamo.config import make_config, parse_value
+
+    overrides = {}
+    for item in args.set:
+        if "=" not in item:
+            raise DynamoError(f"--set {item!r}: expected FIELD=VALUE")
+        k, v = item.split("=", 1)
+        overrides[k.strip()] = parse_value(v.strip())
+    for field, val in (("method", args.method), ("epochs", args.epochs), ("steps", args.steps),
+                       ("batch_size", args.batch_size), ("lr", args.lr), ("arch", args.arch), ("init", args.init)):
+        if val is not None:
+            overrides[field] = val
+    if args.method != "dynamo":
+        from dynamo.ssl import objective_module
+
+        defaults = dict(getattr(objective_module(args.method), "DEFAULTS", {}))
+        defaults.update(overrides)
+        overrides = defaults
+    return make_config(args.preset, overrides, ablation=args.ablation)
+
+
+def run(args) -> int:
+    from dynamo.cli import print_json
+    from dynamo.train import pretrain
+
+    cfg = config_from_args(args)
+    out = Path(args.out or f"runs/{cfg.preset}-{cfg.method}{'-' + args.ablation if args.ablation else ''}")
+    last = pretrain(cfg, args.data, out, resume=args.resume, device=args.device, progress=not args.no_progress)
+    print(f"encoder written to {out}/encoder.safetensors (step {last.get('step')}, loss {last.get('loss', float('nan')):.4f}, "
+          f"embed std {last.get('embed_std', float('nan')):.3f})")
+    if args.json:
+        print_json({"run": str(out), **last})
+    return 0

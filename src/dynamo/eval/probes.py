@@ -1,0 +1,140 @@
+"""Does the encoder see what matters? Probes on frozen embeddings, always scored on held-out episodes.
+
+- linear: ridge regression from standardised embeddings to each ground-truth state dimension, fit on the
+  training episodes (ridge strength chosen on an inner split of them), R^2 reported on the held-out episodes.
+- knn: the paper's Fig. 2 as a number. For each held-out frame, its k nearest training frames in embedding
+  space (Euclidean); the mean absolute state error between the frame and its neighbours, per state dimension,
+  beside the same error for k random training frames (what an encoder that sees nothing would give).
+- nn_action_mse: the action of the nearest training frame as a prediction of the held-out frame's action.
+
+The split is :func:`dynamo.data.windows.split_episodes` with the pretraining defaults (seed 0, 10%), so a
+run's held-out episodes are the probe's held-out episodes and the encoder never trained on them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dynamo import DynamoError
+from dynamo.data.store import EpisodeStore
+from dynamo.data.windows import split_episodes
+
+
+def _episode_mask(store: EpisodeStore, episodes: np.ndarray) -> np.ndarray:
+    m = np.zeros(store.n_steps, dtype=bool)
+    for e in episodes:
+        m[store.episode_starts[e]:store.episode_ends[e]] = True
+    return m
+
+
+def ridge_fit(X: np.ndarray, Y: np.ndarray, alpha: float) -> np.ndarray:
+    """W minimising |[X 1] W - Y|^2 + alpha |W_x|^2 (bias unpenalised), via the normal equations in float64."""
+    X1 = np.concatenate([X, np.ones((len(X), 1))], 1).astype(np.float64)
+    reg = alpha * np.eye(X1.shape[1])
+    reg[-1, -1] = 0.0
+    return np.linalg.solve(X1.T @ X1 + reg, X1.T @ Y.astype(np.float64))
+
+
+def ridge_predict(X: np.ndarray, W: np.ndarray) -> np.ndarray:
+    return np.concatenate([X, np.ones((len(X), 1))], 1) @ W
+
+
+def r2_score(y: np.ndarray, yhat: np.ndarray) -> np.ndarray:
+    """Per-column R^2 = 1 - SSE / SST (SST about the held-out mean)."""
+    sse = ((y - yhat) ** 2).sum(0)
+    sst = ((y - y.mean(0)) ** 2).sum(0)
+    return 1.0 - sse / np.maximum(sst, 1e-12)
+
+
+def linear_probe(Xtr, Ytr, Xte, Yte, ep_tr=None, alphas=(1e-2, 1e-1, 1, 10, 100, 1000)) -> np.ndarray:
+    mu, sd = Xtr.mean(0), Xtr.std(0) + 1e-6
+    Xtr, Xte = (Xtr - mu) / sd, (Xte - mu) / sd
+    # choose alpha on an inner episode split of the training data (never on the held-out episodes)
+    if ep_tr is not None and len(np.unique(ep_tr)) >= 4:
+        uniq = np.unique(ep_tr)
+        inner_val = np.isin(ep_tr, uniq[:: 5])
+        scores = []
+        for a in alphas:
+            W = ridge_fit(Xtr[~inner_val], Ytr[~inner_val], a)
+            scores.append(r2_score(Ytr[inner_val], ridge_predict(Xtr[inner_val], W)).mean())
+        alpha = alphas[int(np.argmax(scores))]
+    else:
+        alpha = 1.0
+    W = ridge_fit(Xtr, Ytr, alpha)
+    return r2_score(Yte, ridge_predict(Xte, W))
+
+
+def knn_indices(Xq: np.ndarray, Xdb: np.ndarray, k: int, chunk: int = 1024) -> np.ndarray:
+    """Indices of the k nearest rows of Xdb for each row of Xq (squared Euclidean), (len(Xq), k)."""
+    import torch
+
+    q, db = torch.from_numpy(Xq).double(), torch.from_numpy(Xdb).double()
+    out = []
+    for i in range(0, len(q), chunk):
+        d = torch.cdist(q[i:i + chunk], db)
+        out.append(d.topk(min(k, len(db)), dim=1, largest=False).indices.numpy())
+    return np.concatenate(out)
+
+
+def probe_embeddings(emb: np.ndarray, store: EpisodeStore, k: int = 20, val_fraction: float = 0.1, seed: int = 0,
+                     max_test: int | None = 4000) -> dict:
+    if not store.has_state:
+        raise DynamoError(f"{store.path}: probes need ground-truth state (data/state)")
+    if len(emb) != store.n_steps:
+        raise DynamoError(f"embeddings have {len(emb)} rows, {store.path} has {store.n_steps} steps")
+    if not np.isfinite(emb).all():
+        raise DynamoError("embeddings contain NaN/inf: the encoder's weights are broken")
+    train_eps, test_eps = split_episodes(store.n_episodes, val_fraction, seed)
+    if len(test_eps) == 0:
+        raise DynamoError(f"{store.path}: needs at least 2 episodes to hold some out for probing")
+    mtr, mte = _episode_mask(store, train_eps), _episode_mask(store, test_eps)
+    ep_id = np.repeat(np.arange(store.n_episodes), store.episode_lengths)
+    state = store.array("state")
+    Xtr, Ytr, Xte, Yte = emb[mtr], state[mtr], emb[mte], state[mte]
+    rng = np.random.default_rng(seed)
+    if max_test and len(Xte) > max_test:
+        sel = np.sort(rng.choice(len(Xte), max_test, replace=False))
+        Xte_k, Yte_k = Xte[sel], Yte[sel]
+        act_te = store.array("action")[mte][sel] if store.has_action else None
+    else:
+        Xte_k, Yte_k = Xte, Yte
+        act_te = store.array("action")[mte] if store.has_action else None
+
+    r2 = linear_probe(Xtr, Ytr, Xte, Yte, ep_tr=ep_id[mtr])
+    nn = knn_indices(Xte_k, Xtr, k)                                          # (n_test, k)
+    knn_err = np.abs(Ytr[nn] - Yte_k[:, None]).mean(axis=(0, 1))
+    rand = rng.integers(0, len(Xtr), size=nn.shape)
+    rand_err = np.abs(Ytr[rand] - Yte_k[:, None]).mean(axis=(0, 1))
+    out = {
+        "linear_r2": r2.tolist(),
+        "linear_r2_mean": float(r2.mean()),
+        "knn_k": k,
+        "knn_error": knn_err.tolist(),
+        "knn_error_random": rand_err.tolist(),
+        "knn_error_ratio": (knn_err / np.maximum(rand_err, 1e-12)).tolist(),
+        "n_train_frames": int(mtr.sum()),
+        "n_test_frames": int(mte.sum()),
+        "test_episodes": test_eps.tolist(),
+    }
+    if act_te is not None:
+        act_tr = store.array("action")[mtr]
+        out["nn_action_mse"] = float(((act_tr[nn[:, 0]] - act_te) ** 2).mean())
+        out["mean_action_mse"] = float(((act_tr.mean(0) - act_te) ** 2).mean())  # predicting the mean action
+    names = store.attrs.get("state_names")
+    if names:
+        out["state_names"] = list(names)
+    return out
+
+
+def probe(encoder_spec: str, data, k: int = 20, val_fraction: float = 0.1, seed: int = 0, device=None,
+          progress: bool = False) -> dict:
+    from dynamo.encoders import load_encoder
+    from dynamo.encoders.embed import embed_store
+
+    store = EpisodeStore(data)
+    enc = load_encoder(encoder_spec, device=device or "cpu")
+    emb = embed_store(enc, store, progress=progress)
+    out = probe_embeddings(emb, store, k=k, val_fraction=val_fraction, seed=seed)
+    out["encoder"] = encoder_spec
+    out["embed_std"] = float(emb.std(0).mean())
+    return out

@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+import zarr
+
+from dynamo import DynamoError
+from dynamo.data.store import EpisodeStore, EpisodeWriter, write_store
+from dynamo.data.windows import WindowBatches, split_episodes, window_starts
+
+
+def _episodes(n=3, views=1, rng=np.random.default_rng(0)):
+    return [dict(frames=rng.integers(0, 255, (5 + i, views, 8, 8, 3), dtype=np.uint8),
+                 state=rng.normal(size=(5 + i, 4)).astype(np.float32),
+                 action=rng.normal(size=(5 + i, 2)).astype(np.float32)) for i in range(n)]
+
+
+def test_roundtrip_diffusion_policy_layout(tmp_path):
+    eps = _episodes(3)
+    s = write_store(tmp_path / "d", eps)
+    g = zarr.open(str(tmp_path / "d"), mode="r")               # plain zarr, Diffusion Policy's layout
+    assert g["data/img"].shape == (18, 8, 8, 3) and g["data/img"].dtype == np.uint8
+    assert g["data/action"].dtype == np.float32 and g["data/state"].shape == (18, 4)
+    assert g["meta/episode_ends"][:].tolist() == [5, 11, 18] and g["meta/episode_ends"].dtype == np.int64
+    assert g.attrs["views"] == ["img"]
+    for i, e in enumerate(eps):
+        ep = s.episode(i)
+        np.testing.assert_array_equal(ep["frames"], e["frames"])
+        np.testing.assert_array_equal(ep["action"], e["action"])
+    np.testing.assert_array_equal(s.frames_at([0, 17]), np.stack([eps[0]["frames"][0], eps[2]["frames"][-1]]))
+
+
+def test_multiview_keys_and_foreign_store(tmp_path):
+    s = write_store(tmp_path / "mv", _episodes(2, views=2))
+    assert s.views == ["img", "img_1"] and s.frames(0, 3).shape == (3, 2, 8, 8, 3)
+    # a store written by someone else (no views attribute, Diffusion Policy's own keys)
+    g = zarr.open_group(str(tmp_path / "dp"), mode="w")
+    g.create_group("data").array("img", np.zeros((6, 4, 4, 3), np.uint8))
+    g["data"].array("action", np.zeros((6, 2), np.float32))
+    g.create_group("meta").array("episode_ends", np.array([2, 6], np.int64))
+    s2 = EpisodeStore(tmp_path / "dp")
+    assert s2.views == ["img"] and s2.n_episodes == 2 and s2.episode_lengths.tolist() == [2, 4]
+
+
+def test_writer_is_atomic_and_resumable(tmp_path):
+    eps = _episodes(3)
+    w = EpisodeWriter(tmp_path / "out", attrs={"seed": 1})
+    w.add_episode(**eps[0])
+    assert not (tmp_path / "out").exists()                      # nothing at the output until commit
+    del w                                                       # "killed"
+    w = EpisodeWriter(tmp_path / "out", attrs={"seed": 1}, resume=True)
+    assert w.n_episodes == 1
+    for e in eps[1:]:
+        w.add_episode(**e)
+    s = w.commit()
+    ref = write_store(tmp_path / "ref", eps)
+    np.testing.assert_array_equal(s.frames(0, s.n_steps), ref.frames(0, ref.n_steps))
+    with pytest.raises(DynamoError, match="other settings"):
+        w = EpisodeWriter(tmp_path / "other", attrs={"seed": 1})
+        w.add_episode(**eps[0])
+        EpisodeWriter(tmp_path / "other", attrs={"seed": 2}, resume=True)
+    with pytest.raises(DynamoError, match="already exists"):
+        EpisodeWriter(tmp_path / "out")
+
+
+def test_bad_inputs(tmp_path):
+    with pytest.raises(DynamoError, match="no such dataset"):
+        EpisodeStore(tmp_path / "missing")
+    (tmp_path / "corrupt").mkdir()
+    (tmp_path / "corrupt" / ".zgroup").write_text("{not json")
+    with pytest.raises(DynamoError, match="not a readable episode store"):
+        EpisodeStore(tmp_path / "corrupt")
+    w = EpisodeWriter(tmp_path / "x")
+    with pytest.raises(DynamoError, match=r"\(T, V, H, W, 3\) uint8"):
+        w.add_episode(frames=np.zeros((4, 8, 8), np.uint8))
+    with pytest.raises(DynamoError, match="action has 3 steps"):
+        w.add_episode(frames=np.zeros((4, 8, 8, 3), np.uint8), action=np.zeros((3, 2)))
+
+
+def test_windows_cover_last_frame_and_split_by_episode(tmp_path):
+    s = write_store(tmp_path / "d", _episodes(3))            # lengths 5, 6, 7
+    starts = window_starts(s, np.arange(3), 5)
+    assert starts.tolist() == [0, 5, 6, 11, 12, 13]           # last window of each episode included
+    with pytest.raises(DynamoError, match="fewer than obs_context"):
+        window_starts(s, np.arange(3), 6)
+    tr, va = split_episodes(10, 0.2, seed=3)
+    assert len(va) == 2 and not set(tr) & set(va) and sorted([*tr, *va]) == list(range(10))
+    assert split_episodes(10, 0.2, seed=3)[1].tolist() == va.tolist()
+    wb = WindowBatches(s, np.arange(3), 3, batch_size=4, seed=0)
+    b = wb.load(wb.batch(0))
+    assert b["frames"].shape == (4, 3, 1, 3, 8, 8) and b["action"].shape == (4, 3, 2)
+    # every window stays in one episode
+    ends = s.episode_ends
+    for st in wb.batch(1):
+        e = np.searchsorted(ends, st, side="right")
+        assert st + 3 <= ends[e]

@@ -1,0 +1,140 @@
+"""The one trainer: exact resume, DDP equality, the NaN guard, bad input, checkpoints never half-written."""
+
+import hashlib
+import json
+import os
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from dynamo import DynamoError
+from dynamo.config import make_config
+from dynamo.train import Trainer, pretrain
+
+TINY = dict(arch="small_cnn", arch_kwargs={"embed_dim": 16, "width": 8}, n_layer=1, n_head=2, n_embd=8,
+            obs_context=3, z_dim=4, batch_size=8, log_every=1)
+
+
+def cfg(**kw):
+    return make_config("pusht", dict(TINY, **kw))
+
+
+def _weights(run):
+    return load_file(str(run / "encoder.safetensors"))
+
+
+def test_resume_equals_uninterrupted_run(toy_store, tmp_path):
+    c = cfg(steps=6, ckpt_every=3, fd_dropout=0.3)     # dropout: the RNG state must be restored too
+    pretrain(c, toy_store.path, tmp_path / "full", progress=False)
+
+    t = Trainer(c, toy_store.path, tmp_path / "cut", progress=False)
+    orig = t.objective.on_step
+
+    def killed(step, total):
+        orig(step, total)
+        if step == 4:
+            raise KeyboardInterrupt  # killed after a checkpoint at step 3
+    t.objective.on_step = killed
+    with pytest.raises(KeyboardInterrupt):
+        t.fit()
+    assert json.loads((tmp_path / "cut" / "ckpt" / "LATEST").read_text())["step"] == 3
+    with pytest.raises(DynamoError, match="--resume"):
+        pretrain(c, toy_store.path, tmp_path / "cut", progress=False)
+    pretrain(c, toy_store.path, tmp_path / "cut", resume=True, progress=False)
+    a, b = _weights(tmp_path / "full"), _weights(tmp_path / "cut")
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_nan_loss_stops_with_a_clear_error_and_keeps_the_checkpoint(toy_store, tmp_path):
+    t = Trainer(cfg(steps=5, ckpt_every=2), toy_store.path, tmp_path / "run", progress=False)
+    real_forward = t.objective.forward
+    calls = {"n": 0}
+
+    def forward(batch):
+        calls["n"] += 1
+        out = real_forward(batch)
+        if calls["n"] == 3:
+            out["loss"] = out["loss"] * float("nan")
+        return out
+    t.objective.forward = forward
+    t.model = t.objective
+    with pytest.raises(DynamoError, match=r"loss is nan at step 2.*step-0000002.*untouched"):
+        t.fit()
+    ck = tmp_path / "run" / "ckpt" / "step-0000002" / "model.safetensors"
+    before = hashlib.sha256(ck.read_bytes()).hexdigest()
+    assert load_file(str(ck))  # whole and readable
+    assert not list((tmp_path / "run" / "ckpt").glob(".*tmp"))
+    assert hashlib.sha256(ck.read_bytes()).hexdigest() == before
+
+
+def test_bad_inputs(toy_store, tmp_path):
+    with pytest.raises(DynamoError, match="fewer than obs_context"):
+        Trainer(cfg(obs_context=200, steps=1), toy_store.path, tmp_path / "r", progress=False)
+    with pytest.raises(DynamoError, match="no such dataset"):
+        Trainer(cfg(steps=1), tmp_path / "nope", tmp_path / "r", progress=False)
+    with pytest.raises(DynamoError, match="obs_context must be >= 2"):
+        cfg(obs_context=1)
+    bad = tmp_path / "w.pth"
+    bad.write_bytes(b"not a checkpoint")
+    from dynamo.encoders import load_encoder
+    with pytest.raises(DynamoError, match="w.pth: cannot read weights"):
+        load_encoder(f"imagenet:{bad}")
+    with pytest.raises(DynamoError, match="weights file not found"):
+        load_encoder(f"imagenet:{tmp_path / 'missing.pth'}")
+
+
+def test_imagenet_init_from_torchvision_state_dict(toy_store, tmp_path):
+    import torchvision
+
+    from dynamo.encoders import load_encoder
+    torch.manual_seed(1)
+    ref = torchvision.models.resnet18(weights=None)
+    torch.save(ref.state_dict(), tmp_path / "resnet18-imagenet.pth")
+    enc = load_encoder(f"imagenet:{tmp_path / 'resnet18-imagenet.pth'}")
+    x = torch.randint(0, 255, (2, 3, 32, 32), dtype=torch.uint8)
+    ref.fc = torch.nn.Identity()
+    ref.eval()
+    mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1) * 255
+    std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1) * 255
+    with torch.no_grad():
+        assert torch.allclose(enc(x), ref((x.float() - mean) / std), atol=1e-5)
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_ddp_two_processes_match_one(toy_store, tmp_path):
+    """torchrun with 2 CPU processes (gloo): replicas stay identical and match 1 process with the same global
+    batch. The covariance term is a statistic of each process's local minibatch, so it is switched off here
+    (cov_coef=0) to make the two set-ups the same computation; the small CNN uses GroupNorm (no batch stats)."""
+    common = ["--data", str(toy_store.path), "--preset", "pusht", "--steps", "3", "--batch-size", "8",
+              "--no-progress", "--json", "--arch", "small_cnn"]
+    sets = []
+    for k, v in dict(TINY, cov_coef=0.0, bf16="off").items():
+        if k in ("batch_size", "arch"):
+            continue
+        sets += ["--set", f"{k}={json.dumps(v)}"]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    one = subprocess.run([sys.executable, "-m", "dynamo", "pretrain", *common, *sets, "--out", str(tmp_path / "one")],
+                         capture_output=True, text=True, env=env, timeout=300)
+    assert one.returncode == 0, one.stderr[-2000:]
+    two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2",
+                          f"--master_port={_free_port()}", "-m", "dynamo", "pretrain", *common, *sets,
+                          "--out", str(tmp_path / "two")], capture_output=True, text=True, env=env, timeout=300)
+    assert two.returncode == 0, two.stderr[-3000:]
+    last = json.loads([line for line in two.stdout.splitlines() if line.startswith("{")][-1])
+    assert last["replica_max_diff"] == 0.0
+    a, b = _weights(tmp_path / "one"), _weights(tmp_path / "two")
+    for k in a:
+        assert torch.allclose(a[k], b[k], atol=1e-5, rtol=1e-4), k
