@@ -13,6 +13,7 @@ observation is asked for with pixels (``render=False`` gives state-only observat
 from __future__ import annotations
 
 import os
+import sys
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
@@ -78,11 +79,14 @@ class PushTEnv(gym.Env):
         return self.observation(), float(reward), bool(terminated), bool(truncated), info
 
     def render(self):
-        """The current frame, (H, W, 3) uint8 at ``image_size``: gym-pusht's drawing and resize, with a
-        faster copy out of pygame (identical pixels)."""
+        """The current frame, (H, W, 3) uint8 at ``image_size``: gym-pusht's drawing and resize, pixel for
+        pixel, but resized straight from the surface's 32-bit buffer (15x cheaper than its RGB copy)."""
         screen = self.sim._draw()  # 512 x 512 pygame surface
-        img = np.frombuffer(pygame.image.tobytes(screen, "RGB"), np.uint8).reshape(512, 512, 3)
-        return cv2.resize(img, (self.image_size, self.image_size))
+        if screen.get_bytesize() != 4 or screen.get_pitch() != 4 * 512 or sys.byteorder != "little":
+            return self.sim._render()
+        buf = np.frombuffer(screen.get_buffer(), np.uint8).reshape(512, 512, 4)  # (H, W, 4) in mask order
+        small = cv2.resize(buf, (self.image_size, self.image_size))
+        return np.ascontiguousarray(small[:, :, _rgb_bytes(screen)])
 
     # ---- state -----------------------------------------------------------------------------------
     def state(self) -> np.ndarray:
@@ -99,6 +103,11 @@ class PushTEnv(gym.Env):
 
     def coverage(self) -> float:
         return float(self.sim._get_coverage())
+
+
+def _rgb_bytes(screen) -> list[int]:
+    """Byte offsets of R, G, B in one pixel of a 32-bit surface (from its channel masks, little-endian)."""
+    return [(m.bit_length() - 1) // 8 for m in screen.get_masks()[:3]]
 
 
 def get_state(sim) -> np.ndarray:

@@ -1,0 +1,73 @@
+"""Push-T demonstration collection speed: episodes per minute with 1 and 2 workers at 96 px, where an
+episode's time goes (expert planning vs rendering), and the time 200 demonstrations take.
+
+    python benchmarks/collect_pusht.py [--episodes 6] [--image-size 96]
+
+Rates depend on how loaded the machine is: the load average is printed with them.
+"""
+
+import argparse
+import os
+import tempfile
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from dynamo.data.collect import collect  # noqa: E402
+from dynamo.envs import pusht  # noqa: E402
+
+
+def split_one_episode(seed: int, size: int) -> dict:
+    """Time one expert episode, split into planning (expert.act), env steps and rendering."""
+    env = pusht.make_env(image_size=size, render=False)
+    expert = pusht.make_expert(env)
+    obs, _ = env.reset(seed=seed)
+    expert.reset()
+    t_plan = t_step = t_render = 0.0
+    steps, done = 0, False
+    while not done:
+        t0 = time.perf_counter()
+        env.render()
+        t1 = time.perf_counter()
+        a = expert.act(obs)
+        t2 = time.perf_counter()
+        obs, _, term, trunc, _ = env.step(a)
+        t3 = time.perf_counter()
+        t_render, t_plan, t_step = t_render + t1 - t0, t_plan + t2 - t1, t_step + t3 - t2
+        steps += 1
+        done = term or trunc
+    return {"steps": steps, "plan_s": t_plan, "step_s": t_step, "render_s": t_render}
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--episodes", type=int, default=6)
+    p.add_argument("--image-size", type=int, default=96)
+    p.add_argument("--seed", type=int, default=77)
+    args = p.parse_args()
+    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    s = split_one_episode(args.seed * 100_000, args.image_size)
+    tot = s["plan_s"] + s["step_s"] + s["render_s"]
+    print(f"one episode ({s['steps']} steps): planning {s['plan_s']:.2f} s ({s['plan_s'] / tot:.0%}), env steps "
+          f"{s['step_s']:.2f} s, rendering {s['render_s']:.2f} s ({1e3 * s['render_s'] / s['steps']:.1f} ms/frame)")
+    rates = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for w in (1, 2):
+            t0 = time.perf_counter()
+            store = collect("pusht", args.episodes, image_size=args.image_size, seed=args.seed, out=f"{tmp}/w{w}",
+                            workers=w, progress=False)
+            dt = time.perf_counter() - t0
+            rates[w] = args.episodes / dt * 60
+            print(f"workers={w}: {args.episodes} episodes ({store.n_steps} steps) in {dt:.1f} s -> "
+                  f"{rates[w]:.1f} episodes/min, {store.n_steps / dt:.0f} frames/s; "
+                  f"store {sum(f.stat().st_size for f in __import__('pathlib').Path(store.path).rglob('*') if f.is_file()) / 2**20:.1f} MiB")
+    print(f"speed-up 2 vs 1 worker: {rates[2] / rates[1]:.2f}x")
+    for w in (1, 2):
+        print(f"200 demonstrations at {args.image_size} px with {w} worker(s): ~{200 / rates[w]:.0f} min")
+    print(f"load average after: {os.getloadavg()[0]:.1f}")
+
+
+if __name__ == "__main__":
+    main()
