@@ -64,8 +64,8 @@ def policies(n: int) -> None:
             lengths.append(len(ep["infos"]))
         agg = bp.aggregate_metrics(per)
         rows[name] = agg
-        print(f"{name:7s} blocks_in_target_mean {agg['blocks_in_target_mean']:.3f}  p1 {agg['p1']:.2f}  p2 {agg['p2']:.2f}"
-              f"  episodes {agg['episodes']}  mean steps {np.mean(lengths):.1f} (max {max(lengths)})"
+        print(f"{name:7s} blocks_in_target_mean {agg['blocks_in_target_mean']:.3f}  p1 {agg['p1']:.2f}"
+              f"  p2 {agg['p2']:.2f}  episodes {agg['episodes']}  mean steps {np.mean(lengths):.1f} (max {max(lengths)})"
               f"  [{time.perf_counter() - t0:.0f} s]")
         if modes:
             print(f"        modes: {dict(modes)}")

@@ -1,19 +1,28 @@
 """Block Pushing (Florence et al. 2022, multimodal variant; DynaMo appendix A.2) on pybullet.
 
-An xArm6 (``pybullet_data/xarm/xarm6_robot.urdf``) holds a cylinder pusher at a fixed height; its joints
-follow inverse kinematics under position control. The action is a 2-D end-effector translation
-``(dx, dy)`` in metres per step at 10 Hz, clipped to ``[-max_delta, max_delta]``, added to the effector's
-*target* (not its measured position), and the target is clipped to the workspace. Two 3.8 cm cubes (red,
-green) start in the near half of the table, two flat target squares (red, green) sit side by side in the far
-half. The task: push both blocks into targets (same- or opposite-coloured). A block counts as in a target when
-its centre is within ``goal_tolerance`` (0.05 m) of the target's centre; two blocks cannot share one target.
+An xArm6 (``pybullet_data/xarm/xarm6_robot_white.urdf``) holds a cylinder pusher, welded to its flange, at a
+fixed height: each control step solves inverse kinematics for the new flange position (pointing down) and
+the joints track it under position control, interpolated over the 12 physics steps (120 Hz) of the step so
+the pusher moves at constant speed (a jump to the new target would fling the blocks). Only the pusher
+collides with the world; the arm is drawn with its low-poly collision meshes by default (``light_arm``:
+TinyRenderer is ~2.5-4x faster than with the 50k-triangle visual meshes). The action is a 2-D end-effector
+translation ``(dx, dy)`` in metres per step at 10 Hz, clipped to ``[-max_delta, max_delta]`` (0.03 m), added
+to the effector's *target* (not its measured position), and the target is clipped to the workspace.
+
+Resets follow Florence et al.'s multimodal ranges: two 3.8 cm cubes (red, green) at x = 0.4 +- 0.1,
+y = -0.2 +- 0.15 (at least 0.1 m apart, random yaw); two flat 8 cm target squares (red, green, no collision)
+side by side at x = 0.4 +- 0.12 (which colour is left drawn at random), y = 0.2, with millimetre jitter; the
+effector at (0.3, -0.4). The task: push both blocks into targets (same- or opposite-coloured). A block counts
+as in a target when its centre is within ``goal_tolerance`` (0.05 m) of the target's centre; two blocks
+cannot share one target.
 
 Observation ``{"pixels": (2, H, W, 3) uint8, "state": (12,) float32}``, with state laid out as::
 
     [effector x, y,  red x, y, yaw,  green x, y, yaw,  red target x, y,  green target x, y]
 
-(yaw of a cube modulo pi/2, its symmetry). Pixels come from two fixed cameras rendered offscreen with
-pybullet's TinyRenderer (CPU). ``info["blocks_in_target"]`` (0, 1 or 2) is reported every step; the episode
+(effector = the pusher's measured axis; yaw of a cube modulo pi/2, its symmetry). Pixels come from two fixed
+cameras rendered offscreen with pybullet's TinyRenderer (CPU); ``render=False`` gives all-zero pixels, for
+fast state-only rollouts. ``info["blocks_in_target"]`` (0, 1 or 2) is reported every step; the episode
 terminates when it reaches 2 and is truncated at 350 steps.
 
 The scripted oracle (``make_expert``) pushes each block from behind toward its target, approaching via
@@ -76,7 +85,8 @@ def _arm_urdf(light: bool) -> str:
         text = re.sub(r"meshes/xarm6/visual/(\w+)\.stl", r"meshes/xarm6/collision/\1_vhacd.obj", text)
     text = text.replace("package://xarm_description", str(src.parent / "xarm_description"))
     text = re.sub(r'(<material name="White">\s*<color rgba=")[^"]*', r"\g<1>" + ARM_RGBA, text)
-    out = Path(tempfile.gettempdir(), "dynamo_blockpush", f"xarm6_{'light' if light else 'full'}_{hashlib.md5(text.encode()).hexdigest()[:8]}.urdf")
+    digest = hashlib.md5(text.encode()).hexdigest()[:8]
+    out = Path(tempfile.gettempdir(), "dynamo_blockpush", f"xarm6_{'light' if light else 'full'}_{digest}.urdf")
     if not out.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(f".{out.name}.{os.getpid()}")
@@ -94,7 +104,7 @@ class BlockPushConfig:
     max_delta: float = 0.03       # metres per step (0.3 m/s)
     goal_tolerance: float = 0.05
     render: bool = True           # False: pixels are zeros (fast state-only rollouts)
-    light_arm: bool = True        # draw the arm with its low-poly collision meshes (TinyRenderer is ~8x faster)
+    light_arm: bool = True        # draw the arm with its low-poly collision meshes (renders ~2.5-4x faster)
 
 
 def _yaw(quat) -> float:
@@ -117,6 +127,8 @@ class BlockPushEnv(gym.Env):
         from pybullet_utils import bullet_client
 
         self.cfg = cfg = cfg or BlockPushConfig()
+        if int(cfg.image_size) <= 0:
+            raise DynamoError(f"blockpush: image size must be positive, got {cfg.image_size}")
         self.pb = pybullet
         self.sim = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self.sim.setAdditionalSearchPath(pybullet_data.getDataPath())
@@ -125,8 +137,9 @@ class BlockPushEnv(gym.Env):
         self.action_space = gym.spaces.Box(-cfg.max_delta, cfg.max_delta, shape=(2,), dtype=np.float32)
         self.observation_space = gym.spaces.Dict({
             "pixels": gym.spaces.Box(0, 255, shape=(len(CAMERAS), s, s, 3), dtype=np.uint8),
-            "state": gym.spaces.Box(-np.inf, np.inf, shape=(STATE_DIM,), dtype=np.float32),
+            "state": gym.spaces.Box(-2.0, 2.0, shape=(STATE_DIM,), dtype=np.float32),
         })
+        self.render_mode = "rgb_array"
         self._build_scene()
         self._rng = np.random.default_rng(seed)
         self.episode_seed: int | None = None
@@ -138,11 +151,11 @@ class BlockPushEnv(gym.Env):
         sim.setTimeStep(1.0 / self.cfg.sim_hz)
         sim.setGravity(0, 0, -9.8)
         # table: a collision plane under a flat grey visual slab
-        self.plane = sim.createMultiBody(0, sim.createCollisionShape(pb.GEOM_PLANE),
-                                         sim.createVisualShape(pb.GEOM_BOX, halfExtents=[3.0, 3.0, 0.001], rgbaColor=TABLE_RGBA),
-                                         basePosition=[0, 0, -0.001])
+        table = sim.createVisualShape(pb.GEOM_BOX, halfExtents=[3.0, 3.0, 0.001], rgbaColor=TABLE_RGBA)
+        self.plane = sim.createMultiBody(0, sim.createCollisionShape(pb.GEOM_PLANE), table, basePosition=[0, 0, -0.001])
         self.arm = sim.loadURDF(_arm_urdf(self.cfg.light_arm), useFixedBase=True)
-        self.joints = [j for j in range(sim.getNumJoints(self.arm)) if sim.getJointInfo(self.arm, j)[2] == pb.JOINT_REVOLUTE]
+        self.joints = [j for j in range(sim.getNumJoints(self.arm))
+                       if sim.getJointInfo(self.arm, j)[2] == pb.JOINT_REVOLUTE]
         self.ee_link = self.joints[-1]
         info = [sim.getJointInfo(self.arm, j) for j in self.joints]
         self.lower = [i[8] for i in info]
@@ -152,8 +165,9 @@ class BlockPushEnv(gym.Env):
         self.flange_z = PUSHER_TIP_Z + PUSHER_LENGTH
         # pusher: a cylinder hanging below the flange, welded to it
         col = sim.createCollisionShape(pb.GEOM_CYLINDER, radius=PUSHER_RADIUS, height=PUSHER_LENGTH)
-        vis = sim.createVisualShape(pb.GEOM_CYLINDER, radius=PUSHER_RADIUS, length=PUSHER_LENGTH, rgbaColor=(0.9, 0.9, 0.9, 1))
-        self.pusher = sim.createMultiBody(0.2, col, vis, basePosition=[*EFFECTOR_START, PUSHER_TIP_Z + PUSHER_LENGTH / 2])
+        vis = sim.createVisualShape(pb.GEOM_CYLINDER, radius=PUSHER_RADIUS, length=PUSHER_LENGTH,
+                                    rgbaColor=(0.9, 0.9, 0.9, 1))
+        self.pusher = sim.createMultiBody(0.2, col, vis, basePosition=[*EFFECTOR_START, self.flange_z - PUSHER_LENGTH / 2])
         for j in [-1, *range(sim.getNumJoints(self.arm))]:   # only the pusher touches the world
             sim.setCollisionFilterGroupMask(self.arm, j, 0, 0)
         # blocks and targets
@@ -190,7 +204,8 @@ class BlockPushEnv(gym.Env):
 
     def _ik(self, xy, iters=20, rest="default"):
         rest = self.rest if rest == "default" else rest
-        kw = {} if rest is None else dict(lowerLimits=self.lower, upperLimits=self.upper, jointRanges=self.ranges, restPoses=list(rest))
+        kw = {} if rest is None else dict(lowerLimits=self.lower, upperLimits=self.upper, jointRanges=self.ranges,
+                                          restPoses=list(rest))
         q = self.sim.calculateInverseKinematics(self.arm, self.ee_link, [xy[0], xy[1], self.flange_z], self.down,
                                                 maxNumIterations=iters, residualThreshold=1e-5, **kw)
         return np.asarray(q[: len(self.joints)])
@@ -252,9 +267,10 @@ class BlockPushEnv(gym.Env):
         n = len(self.joints)
         qdot = list((q1 - q0) * (self.cfg.sim_hz / steps))
         for k in range(1, steps + 1):
-            self.sim.setJointMotorControlArray(self.arm, self.joints, self.pb.POSITION_CONTROL,
-                                               targetPositions=list(q0 + (q1 - q0) * (k / steps)), targetVelocities=qdot,
-                                               forces=[200.0] * n, positionGains=[0.2] * n, velocityGains=[1.0] * n)
+            q = list(q0 + (q1 - q0) * (k / steps))
+            self.sim.setJointMotorControlArray(self.arm, self.joints, self.pb.POSITION_CONTROL, targetPositions=q,
+                                               targetVelocities=qdot, forces=[200.0] * n, positionGains=[0.2] * n,
+                                               velocityGains=[1.0] * n)
             self.sim.stepSimulation()
         self._q_commanded = q1
 
@@ -271,7 +287,8 @@ class BlockPushEnv(gym.Env):
         return np.array(out)
 
     def state(self) -> np.ndarray:
-        return np.concatenate([self.effector_xy(), self.block_poses().ravel(), self.target_xy.ravel()]).astype(np.float32)
+        parts = [self.effector_xy(), self.block_poses().ravel(), self.target_xy.ravel()]
+        return np.concatenate(parts).astype(np.float32)
 
     def render_views(self) -> np.ndarray:
         """(V, H, W, 3) uint8 from the fixed cameras."""
@@ -293,7 +310,8 @@ class BlockPushEnv(gym.Env):
 
     def _info(self) -> dict:
         bxy = self.block_poses()[:, :2]
-        return {"blocks_in_target": blocks_in_target(bxy, self.target_xy, self.cfg.goal_tolerance), "step": self._t}
+        n = blocks_in_target(bxy, self.target_xy, self.cfg.goal_tolerance)
+        return {"blocks_in_target": n, "is_success": n == 2, "step": self._t}
 
     def close(self):
         if self.sim is not None:
@@ -489,7 +507,8 @@ def expert_episode(seed: int, image_size: int = 96, env: BlockPushEnv | None = N
     finally:
         if own:
             env.close()
-    metrics = {**episode_metrics(ep["infos"]), "steps": len(ep["infos"]), "seed": int(seed), "mode": "-".join(expert.mode)}
+    mode = "-".join(expert.mode)
+    metrics = {**episode_metrics(ep["infos"]), "steps": len(ep["infos"]), "seed": int(seed), "mode": mode}
     return dict(frames=ep["frames"], state=ep["state"], action=ep["action"], success=metrics["success"],
                 mode=metrics["mode"], metrics=metrics)
 
