@@ -4,8 +4,9 @@ An xArm6 (``pybullet_data/xarm/xarm6_robot_white.urdf``) holds a cylinder pusher
 fixed height: each control step solves inverse kinematics for the new flange position (pointing down) and
 the joints track it under position control, interpolated over the 12 physics steps (120 Hz) of the step so
 the pusher moves at constant speed (a jump to the new target would fling the blocks). Only the pusher
-collides with the world; the arm is drawn with its low-poly collision meshes by default (``light_arm``:
-TinyRenderer is ~2.5-4x faster than with the 50k-triangle visual meshes). The action is a 2-D end-effector
+collides with the world; the arm is drawn with its low-poly collision meshes by default (``light_arm``: an
+env step with both views at 96 px is ~5x faster than with the 50k-triangle visual meshes), and the table is
+painted in where nothing was drawn rather than rasterised (TinyRenderer's cost follows the covered pixels). The action is a 2-D end-effector
 translation ``(dx, dy)`` in metres per step at 10 Hz, clipped to ``[-max_delta, max_delta]`` (0.03 m), added
 to the effector's *target* (not its measured position), and the target is clipped to the workspace.
 
@@ -64,7 +65,7 @@ CAMERAS = (
     ((0.40, 0.80, 0.95), (0.40, -0.12, 0.0)),
 )
 CAMERA_FOV = 50.0
-TABLE_RGBA = (0.55, 0.5, 0.45, 1.0)
+TABLE_RGB = np.array([140, 128, 115], dtype=np.uint8)
 ARM_RGBA = "0.85 0.85 0.85 1.0"
 
 
@@ -104,7 +105,7 @@ class BlockPushConfig:
     max_delta: float = 0.03       # metres per step (0.3 m/s)
     goal_tolerance: float = 0.05
     render: bool = True           # False: pixels are zeros (fast state-only rollouts)
-    light_arm: bool = True        # draw the arm with its low-poly collision meshes (renders ~2.5-4x faster)
+    light_arm: bool = True        # draw the arm with its low-poly collision meshes (~5x faster steps at 96 px)
 
 
 def _yaw(quat) -> float:
@@ -150,9 +151,10 @@ class BlockPushEnv(gym.Env):
         sim, pb = self.sim, self.pb
         sim.setTimeStep(1.0 / self.cfg.sim_hz)
         sim.setGravity(0, 0, -9.8)
-        # table: a collision plane under a flat grey visual slab
-        table = sim.createVisualShape(pb.GEOM_BOX, halfExtents=[3.0, 3.0, 0.001], rgbaColor=TABLE_RGBA)
-        self.plane = sim.createMultiBody(0, sim.createCollisionShape(pb.GEOM_PLANE), table, basePosition=[0, 0, -0.001])
+        # table: an invisible collision plane; render_views paints it in where nothing was drawn (TinyRenderer
+        # shades every covered pixel, and a flat, evenly lit table would cost ~60% of the frame)
+        self.plane = sim.createMultiBody(0, sim.createCollisionShape(pb.GEOM_PLANE), -1, basePosition=[0, 0, -0.001])
+        sim.changeVisualShape(self.plane, -1, rgbaColor=[1, 1, 1, 0])  # not drawn (alpha 0 is skipped)
         self.arm = sim.loadURDF(_arm_urdf(self.cfg.light_arm), useFixedBase=True)
         self.joints = [j for j in range(sim.getNumJoints(self.arm))
                        if sim.getJointInfo(self.arm, j)[2] == pb.JOINT_REVOLUTE]
@@ -295,9 +297,10 @@ class BlockPushEnv(gym.Env):
         s = self.cfg.image_size
         out = np.empty((len(self.views), s, s, 3), dtype=np.uint8)
         for v, view in enumerate(self.views):
-            img = self.sim.getCameraImage(s, s, view, self.proj, renderer=self.pb.ER_TINY_RENDERER,
-                                          flags=self.pb.ER_NO_SEGMENTATION_MASK, shadow=0)[2]
-            out[v] = np.asarray(img, dtype=np.uint8).reshape(s, s, 4)[..., :3]
+            _, _, rgba, depth, _ = self.sim.getCameraImage(s, s, view, self.proj, renderer=self.pb.ER_TINY_RENDERER,
+                                                           flags=self.pb.ER_NO_SEGMENTATION_MASK, shadow=0)
+            out[v] = np.asarray(rgba, dtype=np.uint8).reshape(s, s, 4)[..., :3]
+            out[v][np.asarray(depth).reshape(s, s) >= 1.0] = TABLE_RGB     # background = the table
         return out
 
     def render(self):
