@@ -29,6 +29,8 @@ terminates when it reaches 2 and is truncated at 350 steps.
 The scripted oracle (``make_expert``) pushes each block from behind toward its target, approaching via
 waypoints that circle around blocks. Its *mode* -- which block first, same- or opposite-coloured targets --
 is one of ``MODES``; ``expert_episode(seed)`` uses ``MODES[seed % 4]`` so consecutive seeds are balanced.
+Measured (``benchmarks/blockpush_env.py``): the oracle places both blocks on seeds 0-49 (13/13/12/12 per mode,
+84 steps on average, at most 102) and on seeds 1000-1199; a uniform random policy places none (0.0 of 2).
 """
 
 from __future__ import annotations
