@@ -4,7 +4,11 @@ One *primitive* is: walk to a contact point just outside the T's outline (on a v
 around the T), settle, push along a direction near the inward normal for k steps of st px, back off.
 Each replan samples contacts along the outline, simulates every (contact, direction, length) in a private
 simulator from the current state, scores it by the mean distance of the T's 8 keypoints to the goal's,
-re-checks the best few under +-jitter px of start error (worst case), and executes the winner.
+re-checks the best few under +-jitter px of start error (worst case), and executes the winner. Near the
+goal (mean keypoint error < 10 px) it pushes in smaller steps and re-ranks by predicted coverage, the
+benchmark's own metric. After a push the agent backs off out of contact, so the T lies still while the
+agent walks to the next contact (gym-pusht's damping 0 stops a body as soon as nothing pushes it) and the
+prediction made from the current state holds.
 Closed loop: pymunk is not bit-reproducible between a fresh and a restored space (contact caches), so
 predictions drift by a few px and the expert replans after every primitive.
 
@@ -35,12 +39,14 @@ class ExpertConfig:
     n_points: int = 24                                  # contacts sampled along the T's outline per replan
     angles: tuple[float, ...] = (-0.5, 0.0, 0.5)        # push direction offsets from the inward normal (rad)
     pushes: tuple[tuple[float, tuple[int, ...]], ...] = ((8.0, (2, 4)), (14.0, (3, 6)))  # (px/step, lengths)
+    fine_below: float = 10.0                            # mean keypoint error (px) under which to push finely
+    fine_pushes: tuple[tuple[float, tuple[int, ...]], ...] = ((4.0, (2, 3, 4)), (8.0, (1, 2)))
     jitter: float = 3.0                                 # start error (px, tangential) a push must survive
     robust_top: int = 10                                # best nominal candidates re-checked under jitter
     standoff: float = 3.0                               # gap between agent and T at a push start (px)
     nav_step: float = 30.0                              # px per step walking around the T
     approach_step: float = 10.0                         # px per step on the final approach along the normal
-    backoff: float = 6.0                                # after a push: one push step back, nudged this many px inwards
+    backoff: float = 6.0                                # after a push: one push step back, then this many px out along the normal
 
 
 def clip(p: np.ndarray) -> np.ndarray:
@@ -76,6 +82,8 @@ class Planner:
         self.local_kp = np.array([tuple(v) for sh in self.sim._block_shapes for v in sh.get_vertices()])  # (8, 2)
         gp = GOAL_POSE
         self.goal_kp = self.world_kp(gp[:2], gp[2])  # (8, 2); the goal pose is fixed in gym-pusht
+        kp = self.goal_kp
+        self.goal_poly = unary_union([sg.Polygon(kp[:4]), sg.Polygon(kp[4:])])
 
     def world_kp(self, pos, angle) -> np.ndarray:
         c, s = np.cos(angle), np.sin(angle)
@@ -85,6 +93,10 @@ class Planner:
         """Mean distance (px) of the T's keypoints to the goal's."""
         kp = self.world_kp(sim.block.position, sim.block.angle)
         return float(np.linalg.norm(kp - self.goal_kp, axis=1).mean())
+
+    def coverage(self, sim) -> float:
+        """gym-pusht's coverage (area of block ∩ goal over goal area) of the planner's block pose."""
+        return t_polygon(sim).intersection(self.goal_poly).area / self.goal_poly.area
 
     @staticmethod
     def save(sim) -> tuple:
@@ -112,7 +124,8 @@ class Planner:
             px += vx * DT
             py += vy * DT
 
-    def push_costs(self, s0: tuple, start: np.ndarray, d: np.ndarray, st: float, k: int) -> list[float]:
+    def push_costs(self, s0: tuple, start: np.ndarray, d: np.ndarray, st: float, k: int,
+                   score=None) -> list[float]:
         """Costs after each of k push steps of st px along d, starting at rest at ``start``."""
         self.restore(s0)
         self.sim.agent.position = (float(start[0]), float(start[1]))
@@ -121,7 +134,7 @@ class Planner:
         for i in range(k):
             tx, ty = clip(start + d * st * (i + 1))
             self.step(float(tx), float(ty))
-            out.append(self.cost(self.sim))
+            out.append((score or self.cost)(self.sim))
         return out
 
 
@@ -209,6 +222,8 @@ class PushTExpert:
         cfg, P = self.cfg, self.planner
         s0 = P.save(sim)
         ray_obstacle = poly.buffer(R_AGENT + 1.0)
+        c0 = P.cost(sim)
+        pushes = cfg.fine_pushes if c0 < cfg.fine_below else cfg.pushes
         nominal = []  # (cost, start, n, d, k, st)
         for p, n in contacts(poly, cfg.n_points, self.rng):
             start = p + n * (R_AGENT + cfg.standoff)
@@ -218,20 +233,24 @@ class PushTExpert:
                 continue  # not reachable straight along the normal
             for ang in cfg.angles:
                 d = -rot(n, ang)
-                for st, ks in cfg.pushes:
+                for st, ks in pushes:
                     costs = P.push_costs(s0, start, d, st, max(ks))
                     nominal += [(costs[k - 1], start, n, d, k, st) for k in ks]
         if not nominal:
             return None
         nominal.sort(key=lambda c: c[0])
+        fine = c0 < cfg.fine_below
+        # near the goal, re-rank the best few by worst-case predicted coverage (the benchmark's metric)
+        score = (lambda u: -P.coverage(u)) if fine else None
         best = None
         for c, start, n, d, k, st in nominal[: cfg.robust_top]:
             tang = np.array([-n[1], n[0]])
-            worst = c
+            worst = P.push_costs(s0, start, d, st, k, score)[-1] if fine else c
             for jit in (cfg.jitter, -cfg.jitter):
-                worst = max(worst, P.push_costs(s0, start + tang * jit, d, st, k)[-1])
+                worst = max(worst, P.push_costs(s0, start + tang * jit, d, st, k, score)[-1])
             if best is None or worst < best[0]:
                 best = (worst, start, n, d, k, st)
+        self.predicted = best[0]  # worst-case predicted cost (or -coverage), for diagnostics
         return best[1:]
 
     def plan(self) -> list[np.ndarray]:
@@ -262,5 +281,5 @@ class PushTExpert:
                 cur = w
             nav += densify(far, [start], cfg.approach_step)
         push = [clip(start + d * st * (i + 1)) for i in range(k)]
-        back = clip(start + d * st * (k - 1) - n * cfg.backoff)
+        back = clip(start + d * st * (k - 1) + n * cfg.backoff)
         return nav + [start, start] + push + [back]
