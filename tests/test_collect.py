@@ -145,3 +145,34 @@ def test_cli_collect_json(tmp_path, capsys, monkeypatch):
                  "--no-progress", "--json"]) == 0
     s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert s["episodes"] == 2 and s["steps"] == 3 + 4
+
+
+def test_sigkilled_cli_collection_resumes(reference, tmp_path):
+    """A `dynamo collect` process killed with SIGKILL mid-run: rerunning the command finishes the same dataset."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed.zarr"
+    cmd = [sys.executable, "-m", "dynamo", "collect", "pusht", "--episodes", str(N), "--image-size", str(SIZE),
+           "--seed", str(SEED), "--out", str(out), "--no-progress"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ends = tmp_path / "killed.zarr.partial" / "meta" / "episode_ends"
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            if ends.exists() and len(zarr.open_array(str(ends), mode="r")[:]) >= 1:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "collection finished before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    assert not out.exists()
+    assert subprocess.run(cmd, env=env, capture_output=True).returncode == 0
+    a, b = arrays(reference), arrays(out)
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
