@@ -41,20 +41,37 @@ class ResNet18Encoder(nn.Module):
 
 
 class SmallCNNEncoder(nn.Module):
-    """A 4-layer CNN for fast tests and tiny CPU runs: (B, 3, H, W) -> (B, embed_dim)."""
+    """A 4-stage CNN for fast tests and small CPU runs: (B, 3, H, W) -> (B, embed_dim).
 
-    def __init__(self, embed_dim: int = 64, width: int = 32):
+    norm="group": GroupNorm + a final Linear (no batch statistics: DDP-equality tests).
+    norm="batch": ResNet-like ending, conv -> BatchNorm -> ReLU -> global average pool, embed_dim channels,
+    no Linear; about 15x cheaper than ResNet18 at 64 px, with the same kind of final layer.
+    """
+
+    def __init__(self, embed_dim: int = 64, width: int = 32, norm: str = "group"):
         super().__init__()
         self.embed_dim = embed_dim
         self.normalize = Normalize()
         c = width
-        self.net = nn.Sequential(
-            nn.Conv2d(3, c, 3, 2, 1), nn.GroupNorm(8, c), nn.ReLU(),
-            nn.Conv2d(c, 2 * c, 3, 2, 1), nn.GroupNorm(8, 2 * c), nn.ReLU(),
-            nn.Conv2d(2 * c, 2 * c, 3, 2, 1), nn.GroupNorm(8, 2 * c), nn.ReLU(),
-            nn.Conv2d(2 * c, 4 * c, 3, 2, 1), nn.GroupNorm(8, 4 * c), nn.ReLU(),
-            nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Linear(4 * c, embed_dim),
-        )
+        if norm == "group":
+            def nl(ch):
+                return nn.GroupNorm(8, ch)
+        elif norm == "batch":
+            nl = nn.BatchNorm2d
+        else:
+            raise ValueError(f"norm must be 'group' or 'batch', got {norm!r}")
+        last = 4 * c if norm == "group" else embed_dim
+        layers = [
+            nn.Conv2d(3, c, 3, 2, 1), nl(c), nn.ReLU(),
+            nn.Conv2d(c, 2 * c, 3, 2, 1), nl(2 * c), nn.ReLU(),
+            nn.Conv2d(2 * c, 2 * c, 3, 1, 1), nl(2 * c), nn.ReLU(),
+            nn.Conv2d(2 * c, 4 * c, 3, 2, 1), nl(4 * c), nn.ReLU(),
+            nn.Conv2d(4 * c, last, 3, 2, 1), nl(last), nn.ReLU(),
+            nn.AdaptiveAvgPool2d(1), nn.Flatten(),
+        ]
+        if norm == "group":
+            layers.append(nn.Linear(4 * c, embed_dim))
+        self.net = nn.Sequential(*layers)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(self.normalize(x))
@@ -64,6 +81,10 @@ ARCHS = {"resnet18": ResNet18Encoder, "small_cnn": SmallCNNEncoder}
 
 
 def build_encoder(arch: str = "resnet18", **kwargs) -> nn.Module:
+    if arch.startswith("vit_"):  # ViTs (MAE, VC-1, MVP) live in dynamo.encoders.vit
+        from dynamo.encoders.vit import build_vit
+
+        return build_vit(arch, **kwargs)
     if arch not in ARCHS:
         from dynamo import DynamoError
 

@@ -203,7 +203,7 @@ def expert_episode(seed: int, image_size: int = 64) -> dict:
         infos.append(info)
         if term or trunc:
             break
-    m = episode_metrics(infos)
+    m = dict(episode_metrics(infos), seed=int(seed))
     return {"frames": np.stack(frames), "state": np.stack(states), "action": np.stack(actions),
             "success": m["success"], "metrics": m}
 
