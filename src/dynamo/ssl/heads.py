@@ -1,0 +1,35 @@
+"""Pieces shared by the baseline objectives: projector/predictor MLPs and per-method options.
+
+Method-specific hyperparameters (projector width, temperature, mask ratio, ...) live in a small dataclass in
+each method's module; ``cfg.method_kwargs`` (a dict, when PretrainConfig has that field) overrides its fields.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch.nn as nn
+
+from dynamo import DynamoError
+
+
+def method_options(cfg, options_cls, **defaults):
+    """options_cls(**defaults) updated with cfg.method_kwargs; unknown keys are an error."""
+    given = dict(getattr(cfg, "method_kwargs", None) or {})
+    names = {f.name for f in dataclasses.fields(options_cls)}
+    unknown = set(given) - names
+    if unknown:
+        raise DynamoError(f"method_kwargs: unknown options {sorted(unknown)} for {cfg.method}; known: {sorted(names)}")
+    return options_cls(**{**defaults, **given})
+
+
+def mlp(in_dim: int, hidden: int, out_dim: int, layers: int = 2, last_bn: bool = False, bias: bool = True) -> nn.Sequential:
+    """Linear-BN-ReLU x (layers-1), then Linear [+ BN without affine] (BYOL's and MoCo-v3's heads)."""
+    mods, d = [], in_dim
+    for _ in range(layers - 1):
+        mods += [nn.Linear(d, hidden, bias=bias), nn.BatchNorm1d(hidden), nn.ReLU(inplace=True)]
+        d = hidden
+    mods.append(nn.Linear(d, out_dim, bias=bias))
+    if last_bn:
+        mods.append(nn.BatchNorm1d(out_dim, affine=False))
+    return nn.Sequential(*mods)
