@@ -3,11 +3,13 @@ episode's time goes (expert planning vs rendering), and the time 200 demonstrati
 
     python benchmarks/collect_pusht.py [--episodes 6] [--image-size 96]
 
-Rates depend on how loaded the machine is: the load average is printed with them.
+Wall-clock rates depend on how loaded the machine is (the load average is printed with them); CPU seconds
+per episode (this process + worker processes) do not, and give the extrapolation for an idle machine.
 """
 
 import argparse
 import os
+import resource
 import tempfile
 import time
 
@@ -41,6 +43,12 @@ def split_one_episode(seed: int, size: int) -> dict:
     return {"steps": steps, "plan_s": t_plan, "step_s": t_step, "render_s": t_render}
 
 
+def _cpu() -> float:
+    """CPU seconds used by this process and its finished children."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--episodes", type=int, default=6)
@@ -52,20 +60,24 @@ def main():
     tot = s["plan_s"] + s["step_s"] + s["render_s"]
     print(f"one episode ({s['steps']} steps): planning {s['plan_s']:.2f} s ({s['plan_s'] / tot:.0%}), env steps "
           f"{s['step_s']:.2f} s, rendering {s['render_s']:.2f} s ({1e3 * s['render_s'] / s['steps']:.1f} ms/frame)")
-    rates = {}
+    rates, cpu = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for w in (1, 2):
             t0 = time.perf_counter()
+            c0 = _cpu()
             store = collect("pusht", args.episodes, image_size=args.image_size, seed=args.seed, out=f"{tmp}/w{w}",
                             workers=w, progress=False)
             dt = time.perf_counter() - t0
+            cpu[w] = (_cpu() - c0) / args.episodes
             rates[w] = args.episodes / dt * 60
             print(f"workers={w}: {args.episodes} episodes ({store.n_steps} steps) in {dt:.1f} s -> "
-                  f"{rates[w]:.1f} episodes/min, {store.n_steps / dt:.0f} frames/s; "
+                  f"{rates[w]:.1f} episodes/min, {store.n_steps / dt:.0f} frames/s, {cpu[w]:.2f} CPU s/episode; "
                   f"store {sum(f.stat().st_size for f in __import__('pathlib').Path(store.path).rglob('*') if f.is_file()) / 2**20:.1f} MiB")
     print(f"speed-up 2 vs 1 worker: {rates[2] / rates[1]:.2f}x")
     for w in (1, 2):
         print(f"200 demonstrations at {args.image_size} px with {w} worker(s): ~{200 / rates[w]:.0f} min")
+    print(f"idle-machine estimate: 200 demonstrations = {200 * cpu[1] / 60:.1f} CPU-min -> ~{200 * cpu[1] / 60:.1f} min "
+          f"with 1 worker, ~{200 * cpu[2] / 120:.1f} min with 2 workers on 2 free cores")
     print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 
