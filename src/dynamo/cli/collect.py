@@ -5,6 +5,7 @@ killed collection."""
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 
 def add_parser(sub):
@@ -27,14 +28,21 @@ def run(args) -> int:
     from dynamo.data.collect import collect
 
     t0 = time.perf_counter()
+    out = Path(args.out)
+    existed = out.exists()
+    resumed = (not existed) and out.with_name(out.name + ".partial").exists()
     store = collect(args.env, args.episodes, image_size=args.image_size, seed=args.seed, out=args.out,
                     workers=args.workers, progress=not args.no_progress)
     dt = time.perf_counter() - t0
     lengths = store.episode_lengths
     summary = {"out": str(store.path), "env": args.env, "episodes": store.n_episodes, "steps": store.n_steps,
-               "mean_length": float(lengths.mean()), "image_size": args.image_size, "seconds": round(dt, 2)}
-    print(f"wrote {store.n_episodes} episodes ({store.n_steps} steps, mean length {lengths.mean():.0f}) "
-          f"to {store.path} in {dt:.1f} s")
+               "mean_length": float(lengths.mean()), "image_size": args.image_size, "seconds": round(dt, 2),
+               "resumed": resumed, "already_complete": existed}
+    what = f"{store.n_episodes} episodes ({store.n_steps} steps, mean length {lengths.mean():.0f})"
+    if existed:
+        print(f"{store.path}: already complete, {what}")
+    else:
+        print(f"{'resumed and completed' if resumed else 'wrote'} {what} in {store.path} ({dt:.1f} s)")
     if args.json:
         print_json(summary)
     return 0
