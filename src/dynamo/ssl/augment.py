@@ -77,35 +77,23 @@ def adjust_saturation(x, f):
 
 
 def rgb_to_hsv(x: torch.Tensor) -> torch.Tensor:
-    r, g, b = x.unbind(1)
-    maxc, _ = x.max(dim=1)
-    minc, _ = x.min(dim=1)
-    eqc = maxc == minc
-    cr = maxc - minc
-    ones = torch.ones_like(maxc)
-    s = cr / torch.where(eqc, ones, maxc)
-    cr_div = torch.where(eqc, ones, cr)
-    rc, gc, bc = (maxc - r) / cr_div, (maxc - g) / cr_div, (maxc - b) / cr_div
-    hr = (maxc == r) * (bc - gc)
-    hg = ((maxc == g) & (maxc != r)) * (2.0 + rc - bc)
-    hb = ((maxc != g) & (maxc != r)) * (4.0 + gc - rc)
-    h = torch.fmod((hr + hg + hb) / 6.0 + 1.0, 1.0)
-    return torch.stack([h, s, maxc], dim=1)
+    """torchvision's _rgb_to_hsv: h = (2 c + (x_{c+1} - x_{c+2}) / (max - min)) / 6 mod 1 for the max channel c
+    (r before g before b on ties), s = (max - min) / max, v = max."""
+    maxc, c = x.max(dim=1, keepdim=True)                     # first maximum: r, then g, then b
+    cr = maxc - x.amin(dim=1, keepdim=True)
+    s = cr / torch.where(cr > 0, maxc, torch.ones_like(maxc))
+    d = x.roll(-1, dims=1) - x.roll(-2, dims=1)              # (g - b, b - r, r - g)
+    h = (2.0 * c + d.gather(1, c) / torch.where(cr > 0, cr, torch.ones_like(cr))) / 6.0
+    return torch.cat([torch.fmod(h + 1.0, 1.0), s, maxc], dim=1)
 
 
 def hsv_to_rgb(x: torch.Tensor) -> torch.Tensor:
-    h, s, v = x.unbind(1)
-    i = torch.floor(h * 6.0)
-    f = h * 6.0 - i
-    i = i.to(torch.long) % 6
-    p = (v * (1.0 - s)).clamp(0, 1)
-    q = (v * (1.0 - s * f)).clamp(0, 1)
-    t = (v * (1.0 - s * (1.0 - f))).clamp(0, 1)
-    # sector i -> (r, g, b) chosen from (v, q, p, t)
-    table = torch.stack([torch.stack(c, dim=1) for c in
-                         [(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)]], dim=1)  # (N, 6, 3, H, W)
-    idx = i.unsqueeze(1).unsqueeze(2).expand(-1, 1, 3, -1, -1)
-    return table.gather(1, idx).squeeze(1)
+    """Channel c = v - v s clamp(min(k, 4 - k), 0, 1), k = (n_c + 6 h) mod 6, n = (5, 3, 1): the sector formula
+    of torchvision's _hsv_to_rgb in closed form (one pass over the three channels)."""
+    h, s, v = x[:, 0:1], x[:, 1:2], x[:, 2:3]
+    n = torch.tensor([5.0, 3.0, 1.0], device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
+    k = torch.remainder(n + 6.0 * h, 6.0)
+    return v - v * s * torch.minimum(k, 4.0 - k).clamp(0.0, 1.0)
 
 
 def adjust_hue(x, f):
@@ -165,6 +153,18 @@ def crop_resize(x: torch.Tensor, boxes: torch.Tensor, flip: torch.Tensor | None 
     return F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
 
 
+def _on(x: torch.Tensor, mask: torch.Tensor, fn) -> torch.Tensor:
+    """fn applied to the images where mask is True only (fn: (n, 3, H, W), idx -> (n, 3, H, W))."""
+    idx = mask.nonzero().squeeze(1)
+    if idx.numel() == 0:
+        return x
+    if idx.numel() == x.shape[0]:
+        return fn(x, idx)
+    out = x.clone()
+    out[idx] = fn(x[idx], idx)
+    return out
+
+
 class Augment(nn.Module):
     """One view distribution: (N, 3, H, W) [0, 255] -> augmented (N, 3, H, W) float [0, 255], per-image randomness."""
 
@@ -188,34 +188,28 @@ class Augment(nn.Module):
         boxes = resized_crop_boxes(N, c.crop_scale, c.crop_ratio, device=dev)
         x = crop_resize(x, boxes, flip=coin(c.flip_p))
 
+        # ColorJitter (brightness, contrast, saturation, hue) in one random order, on the jittered images
         jit = coin(c.jitter_p)
-        ops = {
-            "brightness": (c.brightness, lambda y, f: adjust_brightness(y, f), 1.0),
-            "contrast": (c.contrast, lambda y, f: adjust_contrast(y, f), 1.0),
-            "saturation": (c.saturation, lambda y, f: adjust_saturation(y, f), 1.0),
-            "hue": (c.hue, lambda y, f: adjust_hue(y, f), 0.0),
-        }
+        factors = {"brightness": unif(max(0.0, 1 - c.brightness), 1 + c.brightness),
+                   "contrast": unif(max(0.0, 1 - c.contrast), 1 + c.contrast),
+                   "saturation": unif(max(0.0, 1 - c.saturation), 1 + c.saturation),
+                   "hue": unif(-c.hue, c.hue)}
+        ops = {"brightness": adjust_brightness, "contrast": adjust_contrast, "saturation": adjust_saturation,
+               "hue": adjust_hue}
+        strengths = {"brightness": c.brightness, "contrast": c.contrast, "saturation": c.saturation, "hue": c.hue}
+        names = list(ops)
         for i in torch.randperm(4).tolist():
-            strength, fn, identity = list(ops.values())[i]
-            if strength <= 0 or not bool(jit.any()):
-                continue
-            lo, hi = (identity - strength, identity + strength) if identity else (-strength, strength)
-            f = torch.where(jit, unif(max(lo, 0.0) if identity else lo, hi), torch.full((N,), identity, device=dev))
-            x = fn(x, f)
+            name = names[i]
+            if strengths[name] > 0:
+                x = _on(x, jit, lambda y, idx, n=name: ops[n](y, factors[n][idx]))
 
-        gray = coin(c.gray_p)
-        if bool(gray.any()):
-            x = torch.where(_b(gray), grayscale(x).expand(-1, 3, -1, -1), x)
+        x = _on(x, coin(c.gray_p), lambda y, idx: grayscale(y).expand(-1, 3, -1, -1))
 
-        blur = coin(c.blur_p)
-        if bool(blur.any()):
-            size = min(H, W)
-            k = max(3, int(round(0.1 * size)) // 2 * 2 + 1)
-            lo, hi = (s * size / 224.0 for s in c.blur_sigma)
-            sigma = unif(lo, hi).clamp_min(1e-3)
-            x = torch.where(_b(blur), gaussian_blur(x, sigma, k), x)
+        size = min(H, W)
+        k = max(3, int(round(0.1 * size)) // 2 * 2 + 1)
+        lo, hi = (sg * size / 224.0 for sg in c.blur_sigma)
+        sigma = unif(lo, hi).clamp_min(1e-3)
+        x = _on(x, coin(c.blur_p), lambda y, idx: gaussian_blur(y, sigma[idx], k))
 
-        sol = coin(c.solarize_p)
-        if bool(sol.any()):
-            x = solarize(x, sol)
+        x = _on(x, coin(c.solarize_p), lambda y, idx: solarize(y, torch.ones(len(idx), dtype=torch.bool, device=dev)))
         return x.clamp(0, 1) * 255.0

@@ -107,7 +107,7 @@ class MAE(Objective):
 
         y = self.decoder_embed(latent)                                # (N_b, 1 + keep, dd)
         dd = y.shape[-1]
-        fill = self.mask_token.expand(Nb, L - keep, -1)
+        fill = self.mask_token.to(y.dtype).expand(Nb, L - keep, -1)
         seq = torch.cat([y[:, 1:], fill], dim=1).gather(1, ids_restore[..., None].expand(-1, -1, dd))
         seq = seq + self.decoder_pos(gh, gw, dd, x.device)
         seq = torch.cat([y[:, :1], seq], dim=1)
