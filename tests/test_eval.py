@@ -97,3 +97,26 @@ def test_video_tiles_views_side_by_side(tmp_path):
     assert p.exists() and p.stat().st_size > 0
     g = write_video(tmp_path / "b.gif", f)
     assert g.suffix == ".gif" and g.exists()
+
+
+def test_cli_eval_a_trained_policy_dir(tmp_path, capsys):
+    """POLICY_DIR goes through dynamo.load_policy; the env defaults to the one its training data came from."""
+    pytest.importorskip("torch")
+    from dynamo.data.store import write_store
+
+    rng = np.random.default_rng(0)
+    eps = [{"frames": rng.integers(0, 255, (20, 1, 16, 16, 3), dtype=np.uint8),
+            "state": rng.uniform(50, 450, (20, 5)).astype(np.float32),
+            "action": rng.uniform(50, 450, (20, 2)).astype(np.float32)} for _ in range(2)]
+    write_store(tmp_path / "data", eps, attrs={"env": "pusht"})
+    rc = main(["train-policy", "--encoder", "state", "--data", str(tmp_path / "data"), "--policy", "mlp",
+               "--out", str(tmp_path / "pol"), "--steps", "3", "--no-progress"])
+    if rc != 0:
+        pytest.skip("train-policy is not usable here")
+    capsys.readouterr()
+    assert main(["eval", "--policy", str(tmp_path / "pol"), "--episodes", "1", "--max-steps", "5",
+                 "--image-size", "16", "--no-progress", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert s["env"] == "pusht" and s["steps"] == 5 and PUSHT_KEYS <= s.keys()
+    assert main(["eval", "--policy", str(tmp_path / "pol"), "--env", "toy", "--episodes", "1"]) == 2
+    assert "cannot be evaluated on 'toy'" in capsys.readouterr().err

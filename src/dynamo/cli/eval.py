@@ -12,7 +12,8 @@ def add_parser(sub):
     p = sub.add_parser("eval", help="rollouts with the benchmark's metric, per-episode JSON, videos",
                        description=__doc__.split("\n")[0])
     p.add_argument("--policy", required=True, help="expert | random | a policy folder (dynamo train-policy output)")
-    p.add_argument("--env", default="pusht", help="environment name (pusht, blockpush, toy)")
+    p.add_argument("--env", default=None,
+                   help="environment name (pusht, blockpush, toy; default: the policy's training env, else pusht)")
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed S: episode i uses env seed 10**9 + S*100000 + i")
@@ -28,31 +29,53 @@ def add_parser(sub):
     return p
 
 
-def policy_factory(spec: str, env_name: str):
-    """(picklable factory, name, the policy's image size or None) for --policy SPEC."""
+def policy_env(policy) -> str | None:
+    """The env a loaded policy was trained for: its own ``env``, else its training store's ``env`` attr."""
+    from dynamo.envs.base import REGISTRY
+
+    env = getattr(policy, "env", None)
+    if env not in REGISTRY:
+        data = (getattr(policy, "meta", None) or {}).get("data")
+        try:
+            from dynamo.data.store import EpisodeStore
+
+            env = EpisodeStore(data).attrs.get("env") if data else None
+        except Exception:  # the training data may be gone: then we just do not know
+            env = None
+    return env if env in REGISTRY else None
+
+
+def policy_factory(spec: str, env_name: str | None):
+    """(picklable factory, name, the policy's image size or None, its env or None) for --policy SPEC."""
     from dynamo import DynamoError, load_policy
     from dynamo.eval.rollout import ExpertPolicy, RandomPolicy
 
     if spec == "expert":
-        return functools.partial(ExpertPolicy, env_name), "expert", None
+        return functools.partial(ExpertPolicy, env_name or "pusht"), "expert", None, None
     if spec == "random":
-        return RandomPolicy, "random", None
+        return RandomPolicy, "random", None, None
     path = Path(spec)
     if not path.is_dir():
         raise DynamoError(f"{spec}: not a policy folder (expected expert, random or a folder from train-policy)")
     probe = load_policy(path)  # fail here, once, with the loader's message, before starting workers
-    size = getattr(probe, "image_size", None)
+    size, env = getattr(probe, "image_size", None), policy_env(probe)
     del probe
-    return functools.partial(load_policy, str(path)), str(path), size
+    return functools.partial(load_policy, str(path)), str(path), size, env
 
 
 def run(args) -> int:
+    from dynamo import DynamoError
     from dynamo.cli import print_json
     from dynamo.envs.base import get_spec
     from dynamo.eval.rollout import evaluate
 
-    get_spec(args.env)
-    factory, name, policy_size = policy_factory(args.policy, args.env)
+    if args.env is not None:
+        get_spec(args.env)
+    factory, name, policy_size, trained_env = policy_factory(args.policy, args.env)
+    if args.env is None:
+        args.env = trained_env or "pusht"
+    elif trained_env and trained_env != args.env:
+        raise DynamoError(f"{name}: a policy for {trained_env!r} cannot be evaluated on {args.env!r} (use --env {trained_env})")
     image_size = args.image_size or policy_size or 96
     out = args.out or (str(Path(args.video) / "eval.json") if args.video else None)
     result = evaluate(args.env, factory, args.episodes, seed=args.seed, workers=args.workers, image_size=image_size,
