@@ -319,3 +319,62 @@ def test_vit_patch_grid_and_sincos():
     t = sincos_pos_embed_2d(8, 2)
     assert torch.equal(t[0], torch.zeros(8)) and t.shape == (5, 8)
     torch.testing.assert_close(t[1, :2], torch.tensor([0.0, 0.0]))   # sin(0) of the x half
+
+
+def _indexed_frames(B=16, T=8, V=2, size=8):
+    """frames whose pixel values encode (time, view): o[b, t, v] = 10 t + v + 1 everywhere."""
+    t = torch.arange(T).view(1, T, 1, 1, 1, 1)
+    v = torch.arange(V).view(1, 1, V, 1, 1, 1)
+    return (10 * t + v + 1).expand(B, T, V, 3, size, size).to(torch.uint8).contiguous()
+
+
+def test_tcn_samples_near_positives_and_far_negatives():
+    from dynamo.ssl.tcn import TCN, TCNOptions
+
+    torch.manual_seed(0)
+    o = _indexed_frames()
+    cfg = make_config("toy", dict(method="tcn_sv", **SMALL_CNN))
+    sv = TCN(cfg, multi_view=False, n_views=2, opts=TCNOptions(window=8, pos_radius=1, neg_gap=4))
+    mv = TCN(cfg, multi_view=True, n_views=2, opts=TCNOptions(window=8, neg_gap=4))
+    for _ in range(20):
+        a, p, n = (x[:, 0, 0, 0].long() - 1 for x in sv.sample(o))        # 10 t + v
+        ta, tp, tn = a // 10, p // 10, n // 10
+        assert ((ta - tp).abs() == 1).all() and ((ta - tn).abs() >= 4).all()
+        assert torch.equal(a % 10, p % 10) and torch.equal(a % 10, n % 10)   # single view: one camera
+        a, p, n = (x[:, 0, 0, 0].long() - 1 for x in mv.sample(o))
+        assert torch.equal(a // 10, p // 10) and bool((a % 10 != p % 10).all())   # same instant, other camera
+        assert torch.equal(a % 10, n % 10)                                       # negative: anchor's camera
+        assert ((a // 10 - n // 10).abs() >= 4).all()
+
+
+def test_byol_t_pairs_adjacent_frames():
+    from dynamo.ssl.byol import BYOL, BYOLOptions
+
+    o = _indexed_frames(B=64, T=2, V=1)
+    cfg = make_config("toy", dict(method="byol_t", **SMALL_CNN))
+    x1, x2 = BYOL(cfg, temporal=True, opts=BYOLOptions(proj_hidden=8, proj_dim=4, temporal_prob=0.5)).pairs(o)
+    t1, t2 = x1[:, 0, 0, 0] // 10, x2[:, 0, 0, 0] // 10
+    assert (t1 == 0).all() and 10 < int((t2 == 1).sum()) < 54          # about half the pairs are (o_t, o_{t+1})
+    x1, x2 = BYOL(make_config("toy", dict(method="byol", **SMALL_CNN)), opts=BYOLOptions(proj_hidden=8, proj_dim=4)).pairs(o[:, :1])
+    assert torch.equal(x1, x2)
+
+
+def test_mae_masking_and_patch_order():
+    from dynamo.ssl.mae import patchify, random_masking
+
+    ids_keep, ids_restore, mask = random_masking(5, 16, 4, "cpu")
+    assert (mask.sum(1) == 12).all()
+    assert all(bool((mask[i, ids_keep[i]] == 0).all()) for i in range(5))
+    x = torch.arange(2 * 3 * 8 * 8, dtype=torch.float32).view(2, 3, 8, 8)
+    P = patchify(x, 4)                                                  # (2, 4, 48): row-major patches
+    assert P.shape == (2, 4, 48)
+    torch.testing.assert_close(P[0, 1].view(4, 4, 3).permute(2, 0, 1), x[0, :, :4, 4:])
+
+
+def test_rpt_masks_at_least_one_and_keeps_one():
+    from dynamo.ssl.rpt import RPT, RPTOptions
+
+    cfg = make_config("toy", dict(method="rpt", obs_context=2, **SMALL_CNN, **SMALL_T))
+    for ratio in (0.0, 0.5, 1.0):
+        M = RPT(cfg, RPTOptions(mask_ratio=ratio)).mask(50, 2, "cpu")
+        assert (M.sum(1) == 1).all()

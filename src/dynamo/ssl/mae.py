@@ -7,7 +7,9 @@
     target: P normalised per patch (norm_pix_loss, the setting of MAE's ViT-B results)
     L = mean over masked patches of mean_j (P^_j - P_j)^2
 
-Paper scale: arch vit_b16 with MAE's decoder (512 wide, 8 blocks, 16 heads). CPU scale: arch vit_tiny, and the
+Paper scale: arch vit_b16 with MAE's decoder (512 wide, 8 blocks, 16 heads); ``arch_kwargs={"input_size": 224}``
+resizes frames to ViT-B's 224 px first (else a 96-px frame is a 6x6 grid of 16-px patches and the position table
+is interpolated). CPU scale: arch vit_tiny (8-px patches; set ``img_size`` to the frames' size), and the
 decoder shrinks with the encoder (see MAEOptions). Hyperparameters: Table 14 (AdamW, batch 64, lr 2.5e-5,
 wd 0.05, 400 epochs), betas (0.9, 0.95) and 40 warmup epochs as in MAE; no weight decay on biases, norms,
 tokens (MAE's parameter groups).
