@@ -1,6 +1,8 @@
-"""`dynamo eval --policy expert|random|POLICY_DIR --env pusht --episodes N [--workers W] [--video DIR] [--json]`:
-roll a policy out for N seeded episodes and report the benchmark's metric (Push-T: mean final coverage,
-plus max coverage and success rate)."""
+"""Roll a policy out for N seeded episodes and report the benchmark's metric (Push-T: mean final coverage,
+plus max coverage and success rate), per-episode JSON and videos.
+
+    dynamo eval --policy expert|random|POLICY_DIR --env pusht --episodes N [--workers W] [--video DIR] [--json]
+"""
 
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ from pathlib import Path
 
 def add_parser(sub):
     p = sub.add_parser("eval", help="rollouts with the benchmark's metric, per-episode JSON, videos",
-                       description=__doc__.split("\n")[0])
+                       description=__doc__.split("\n\n")[0])
     p.add_argument("--policy", required=True, help="expert | random | a policy folder (dynamo train-policy output)")
     p.add_argument("--env", default=None,
                    help="environment name (pusht, blockpush, toy; default: the policy's training env, else pusht)")
@@ -21,7 +23,7 @@ def add_parser(sub):
                    help="observation size in px (default: the policy's, else 96)")
     p.add_argument("--max-steps", type=int, default=None, help="step limit (default: the env's)")
     p.add_argument("--video", default=None, metavar="DIR", help="write videos of the first --n-videos episodes here")
-    p.add_argument("--n-videos", type=int, default=4)
+    p.add_argument("--n-videos", type=int, default=4, help="how many episodes to film (the first ones)")
     p.add_argument("--out", default=None, help="JSON report with per-episode results (default: DIR/eval.json with --video)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on the last line")
