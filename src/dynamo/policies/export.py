@@ -1,0 +1,284 @@
+"""Export a trained policy (frozen encoder + head) as one TorchScript or ONNX file, for a robot loop without dynamo.
+
+The exported module is stateless: it maps the last ``h = obs_horizon`` observations to the next action chunk,
+
+    images (h, V, H, W, 3) uint8   [+ state (h, ds) float32]   ->   chunk (p, da) float32
+
+where the images are the V cameras at the training size ``image_size`` (resize them as the importers do: PIL bilinear
+with antialiasing, ``dynamo.data.formats._common.resize_frame``) and ``state`` is given only when the policy uses
+proprioception (``proprio_dims`` > 0). A policy trained with ``--encoder state`` takes ``state`` alone. Inside:
+
+    f_i = concat_v encoder(images[i, v])  [ ++ state[i, :proprio_dims] ]        (h, D)
+    chunk = unnormalize_a( head( normalize_f(f) ) )                            (p, da)
+
+The caller keeps the history (repeat the first observation at episode start) and executes the first
+``action_horizon`` actions of each chunk, as :class:`dynamo.policies.deploy.DeployedPolicy` does;
+:func:`load_exported` gives exactly that loop (``reset()`` / ``act(images, state=None)``) around an exported file.
+TorchScript files also carry ``encode(images (n, V, H, W, 3)[, state (n, ds)]) -> (n, D)`` and
+``predict(feats (h, D)) -> (p, da)`` so a loop can encode each frame once.
+
+Beside ``FILE`` a ``FILE.json`` records what the inputs mean (image size, cameras, horizons, action dim); TorchScript
+files embed the same JSON as the extra file ``dynamo.json``. Exported in float32, on the CPU.
+
+Deterministic heads are exported: kNN and MLP. (VQ-BeT samples codes and Diffusion Policy runs a scheduler loop;
+neither traces to a fixed graph yet.) ONNX needs the optional extra ``dynamo[export]`` (onnx, onnxscript; onnxruntime
+to run the file).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import warnings
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from dynamo import DynamoError
+
+FORMATS = ("torchscript", "onnx")
+EXPORTABLE = ("knn", "mlp")
+META_FILE = "dynamo.json"
+
+
+class _Core(nn.Module):
+    """Encoder + normalisers + head, as pure tensor functions (no dataclass config at run time)."""
+
+    def __init__(self, encoder: nn.Module | None, head: nn.Module, proprio_dims: int):
+        super().__init__()
+        self.encoder = encoder
+        self.head = head
+        self.proprio_dims = int(proprio_dims)
+
+    def encode(self, images: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
+        """images (n, V, H, W, 3) uint8 [, state (n, ds)] -> features (n, D)."""
+        parts = []
+        if self.encoder is not None:
+            n, V = images.shape[0], images.shape[1]
+            x = images.permute(0, 1, 4, 2, 3).flatten(0, 1)                    # (n V, 3, H, W)
+            parts.append(self.encoder(x).float().reshape(n, -1))                # (n, V E)
+        if state is not None:
+            parts.append(state.float()[:, : self.proprio_dims] if self.encoder is not None else state.float())
+        return torch.cat(parts, 1) if len(parts) > 1 else parts[0]
+
+    def predict(self, feats: torch.Tensor) -> torch.Tensor:
+        """raw features (h, D) -> raw action chunk (p, da)."""
+        h = self.head
+        return h.action_norm.unnormalize(h.predict_chunk(h.obs_norm(feats[None]), None))[0]
+
+
+class ImagePolicy(_Core):
+    def forward(self, images):
+        return self.predict(self.encode(images))
+
+
+class ImageProprioPolicy(_Core):
+    def forward(self, images, state):
+        return self.predict(self.encode(images, state))
+
+
+class StatePolicy(_Core):
+    def forward(self, state):
+        return self.predict(state.float())
+
+
+def build_module(policy_dir) -> tuple[nn.Module, dict, tuple, list[str]]:
+    """(module, metadata, example inputs, input names) for a policy folder."""
+    from dynamo.policies.deploy import load_policy
+
+    dep = load_policy(policy_dir, device="cpu")
+    c = dep.model.config
+    if dep.name not in EXPORTABLE:
+        raise DynamoError(f"{policy_dir}: export supports {', '.join(EXPORTABLE)} policies, not {dep.name} "
+                          "(its inference samples or loops; deploy it with dynamo.load_policy)")
+    if c.goal_conditioned:
+        raise DynamoError(f"{policy_dir}: export of goal-conditioned policies is not supported yet")
+    head = dep.model.float().eval()
+    enc = dep.encoder.float().eval() if dep.encoder is not None else None
+    h, k = c.obs_horizon, dep.proprio_dims
+    hw = tuple(dep.image_hw or (0, 0))
+    V = dep.n_views
+    if enc is None:
+        ds = c.obs_dim
+        mod, inputs = StatePolicy(None, head, 0), ["state"]
+        example = (torch.zeros(h, ds),)
+    else:
+        images = torch.zeros(h, V, hw[0], hw[1], 3, dtype=torch.uint8)
+        if k:
+            mod, inputs = ImageProprioPolicy(enc, head, k), ["images", "state"]
+            example = (images, torch.zeros(h, k))
+        else:
+            mod, inputs = ImagePolicy(enc, head, 0), ["images"]
+            example = (images,)
+    meta = {
+        "format_version": 1, "policy": dep.name, "inputs": inputs, "output": "chunk",
+        "obs_horizon": h, "pred_horizon": c.pred_horizon, "action_horizon": c.action_horizon,
+        "action_dim": c.action_dim, "obs_dim": c.obs_dim, "proprio_dims": k, "n_views": V,
+        "image_size": list(hw) if enc is not None else None, "cameras": dep.cameras,
+        "encoder": dep.meta.get("encoder"), "weights_hash": dep.meta.get("weights_hash"), "env": dep.env,
+        "resize": "PIL bilinear, antialiased (dynamo.data.formats._common.resize_frame), no crop",
+        "shapes": {"images": "(h, V, H, W, 3) uint8", "state": "(h, ds) float32", "chunk": "(p, da) float32"},
+    }
+    return mod.eval(), meta, example, inputs
+
+
+def export_policy(policy_dir, fmt: str, out) -> dict:
+    """Write ``out`` (and ``out``.json) for the policy in ``policy_dir``; returns the metadata written."""
+    from dynamo.utils import atomic_path, write_json
+
+    if fmt not in FORMATS:
+        raise DynamoError(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
+    mod, meta, example, inputs = build_module(policy_dir)
+    meta["format"] = fmt
+    out = Path(out)
+    with torch.no_grad(), _quiet():
+        if fmt == "torchscript":
+            methods = {"forward": example, "predict": (mod.encode(*example) if inputs != ["state"] else example[0],)}
+            if inputs != ["state"]:
+                methods["encode"] = example
+            traced = torch.jit.trace_module(mod, methods, check_trace=False)
+            with atomic_path(out) as tmp:
+                torch.jit.save(traced, str(tmp), _extra_files={META_FILE: json.dumps(meta)})
+        else:
+            try:
+                import onnx  # noqa: F401
+                import onnxscript  # noqa: F401
+            except ImportError:
+                raise DynamoError("--format onnx needs the onnx and onnxscript packages: pip install 'dynamo[export]'") from None
+            with atomic_path(out) as tmp:
+                prog = torch.onnx.export(mod, example, input_names=inputs, output_names=["chunk"], dynamo=True,
+                                         external_data=False, verbose=False)
+                prog.save(str(tmp))
+    write_json(out.with_name(out.name + ".json"), meta)
+    return meta
+
+
+@contextlib.contextmanager
+def _quiet():
+    """torch.jit's deprecation notices and the tracer's notes on the (fixed) batch of one are not the user's concern."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        warnings.simplefilter("ignore", UserWarning)
+        yield
+
+
+# ---- running an exported file ---------------------------------------------------------------------------------
+def read_meta(path) -> dict:
+    side = Path(str(path) + ".json")
+    if side.is_file():
+        return json.loads(side.read_text())
+    if str(path).endswith(".onnx"):
+        raise DynamoError(f"{path}: no {side.name} beside it (written by dynamo export)")
+    extra = {META_FILE: ""}
+    try:
+        with _quiet():
+            torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    except Exception as e:
+        raise DynamoError(f"{path}: not a TorchScript file ({type(e).__name__})") from None
+    if not extra[META_FILE]:
+        raise DynamoError(f"{path}: not a file written by dynamo export (no {META_FILE})")
+    return json.loads(extra[META_FILE])
+
+
+class ExportedRunner:
+    """``reset()`` / ``act(images, state=None)`` around an exported file: history + action queue, like DeployedPolicy."""
+
+    def __init__(self, path):
+        path = Path(path)
+        if not path.is_file():
+            raise DynamoError(f"{path}: no such exported policy")
+        self.meta = read_meta(path)
+        self.format = self.meta.get("format") or ("onnx" if path.suffix == ".onnx" else "torchscript")
+        self.obs_horizon, self.action_horizon = int(self.meta["obs_horizon"]), int(self.meta["action_horizon"])
+        self.inputs = list(self.meta["inputs"])
+        if self.format == "onnx":
+            try:
+                import onnxruntime as ort
+            except ImportError:
+                raise DynamoError("running an ONNX policy needs onnxruntime: pip install onnxruntime") from None
+            self.session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        else:
+            with _quiet():
+                self.module = torch.jit.load(str(path), map_location="cpu").eval()
+        self.reset()
+
+    def reset(self) -> None:
+        self._hist: deque = deque(maxlen=self.obs_horizon)
+        self._queue: deque = deque()
+
+    def _observation(self, images, state) -> tuple:
+        from dynamo.policies.deploy import camera_views
+
+        m = self.meta
+        if isinstance(images, dict) and state is None:
+            state = images.get("state")
+        obs = []
+        if "images" in self.inputs:
+            obs.append(camera_views(images, int(m["n_views"]), m.get("image_size"), m.get("cameras")))
+        if "state" in self.inputs:
+            if state is None:
+                raise DynamoError("exported policy: this policy needs the state: act(images, state=...)")
+            s = np.asarray(state, np.float32).reshape(-1)
+            obs.append(s[: m["proprio_dims"]] if "images" in self.inputs else s)
+        return tuple(obs)
+
+    def chunk(self, history: list[tuple]) -> np.ndarray:
+        """The action chunk (p, da) for a history of h observations (tuples in input order)."""
+        stacked = [np.stack([o[i] for o in history]) for i in range(len(self.inputs))]
+        if self.format == "onnx":
+            out = self.session.run(["chunk"], dict(zip(self.inputs, stacked)))[0]
+        else:
+            with torch.no_grad():
+                out = self.module(*[torch.from_numpy(np.ascontiguousarray(x)) for x in stacked]).numpy()
+        return np.asarray(out, np.float32)
+
+    def act(self, images=None, state=None) -> np.ndarray:
+        o = self._observation(images, state)
+        if not self._hist:
+            self._hist.extend([o] * self.obs_horizon)
+        else:
+            self._hist.append(o)
+        if not self._queue:
+            self._queue.extend(self.chunk(list(self._hist))[: self.action_horizon])
+        return np.asarray(self._queue.popleft(), dtype=np.float32)
+
+
+def load_exported(path) -> ExportedRunner:
+    return ExportedRunner(path)
+
+
+@torch.no_grad()
+def check_export(policy_dir, path, n: int = 16, seed: int = 0) -> float:
+    """Largest |exported - Python| action-chunk difference over ``n`` random observation histories (float32 both)."""
+    from dynamo.policies.deploy import load_policy
+
+    dep = load_policy(policy_dir, device="cpu")
+    run = load_exported(path)
+    m, rng = run.meta, np.random.default_rng(seed)
+    worst = 0.0
+    for _ in range(n):
+        hist = []
+        for _ in range(run.obs_horizon):
+            o = []
+            if "images" in run.inputs:
+                o.append(rng.integers(0, 256, (m["n_views"], *m["image_size"], 3), dtype=np.uint8))
+            if "state" in run.inputs:
+                o.append(rng.normal(size=(m["proprio_dims"] if "images" in run.inputs else m["obs_dim"],)).astype(np.float32))
+            hist.append(tuple(o))
+        got = run.chunk(hist)
+        feats = []
+        for o in hist:                                          # the Python modules, in float32 (no autocast)
+            f = []
+            if dep.encoder is not None:
+                x = torch.from_numpy(o[0]).permute(0, 3, 1, 2)
+                f.append(dep.encoder.float()(x).reshape(-1))
+            if "state" in run.inputs:
+                f.append(torch.from_numpy(o[-1]))
+            feats.append(torch.cat(f))
+        ref = dep.model.act_chunk(torch.stack(feats)[None])[0].numpy()
+        worst = max(worst, float(np.abs(got - ref).max()))
+    return worst
