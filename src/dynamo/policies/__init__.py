@@ -52,7 +52,8 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
         logs = fit(model, windows, log_dir=(tmp / "tb") if tensorboard else None, progress=progress)
         summary = {
             **info, "env": env, "data": str(Path(data).resolve()), "n_episodes": store.n_episodes,
-            "n_steps": store.n_steps, "train_seconds": round(time.time() - t1, 2),
+            "n_steps": store.n_steps, "cameras": store.attrs.get("cameras") or list(store.views),
+            "train_seconds": round(time.time() - t1, 2),
             "feature_seconds": round(t_feat, 2), "logs": {k: float(v) for k, v in logs.items()},
         }
         save_policy(model, tmp, summary)

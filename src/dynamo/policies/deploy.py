@@ -1,7 +1,10 @@
 """A deployable policy: frozen encoder + policy head + observation history + action queue.
 
-``load_policy(POLICY_DIR)`` returns a :class:`DeployedPolicy`; each ``act(obs)`` call takes one env observation
-``{"pixels": (V, H, W, 3) uint8, "state": (ds,) float32}`` and returns one action (da,) float32:
+``load_policy(POLICY_DIR)`` returns a :class:`DeployedPolicy`; each ``act(obs)`` call takes one observation and
+returns one action (da,) float32. ``obs`` is an env observation ``{"pixels": (V, H, W, 3) uint8, "state": (ds,)}``,
+or, in a robot loop, the camera images themselves: a (V, H, W, 3) / (H, W, 3) uint8 array, or a dict
+``{camera name: (H, W, 3) image}`` put in the training store's camera order (``cameras`` in policy.json), with the
+proprioception as ``act(images, state=...)`` when the policy uses it:
 
 1. the observation becomes a feature: the frozen encoder on each view, concatenated (or the state itself for a
    policy trained with ``--encoder state``), plus the first ``proprio_dims`` state dims when the policy uses them;
@@ -9,7 +12,8 @@
 3. when the action queue is empty the head predicts a chunk of ``pred_horizon`` actions from the history and its
    first ``action_horizon`` actions are queued; the call returns the front of the queue.
 
-Pixels of another size than the policy was trained on are resized (bilinear, antialiased) to ``image_size``.
+Pixels of another size than the policy was trained on are resized to ``image_size`` exactly as the importers resize
+(``dynamo.data.formats._common.resize_frame``: PIL bilinear, antialiased), so deployment images match training.
 """
 
 from __future__ import annotations
@@ -25,6 +29,44 @@ from dynamo.policies.base import load_model
 from dynamo.policies.cache import STATE, encode_frames
 
 
+def camera_views(obs, n_views: int, image_size=None, cameras: list[str] | None = None) -> np.ndarray:
+    """Camera images -> (V, H, W, 3) uint8, resized to ``image_size`` (h, w) as the importers resize.
+
+    ``obs``: ``{"pixels": ...}``, a (V, H, W, 3) / (H, W, 3) array or a list of views, or ``{camera: image}``
+    (ordered by ``cameras``). Non-uint8 / grey / RGBA images are converted like the importers convert them.
+    """
+    from dynamo.data.formats._common import resize_frame, to_uint8_rgb
+
+    if isinstance(obs, dict):
+        if "pixels" in obs:
+            px = obs["pixels"]
+        else:
+            names = [k for k in obs if k != "state"]
+            order = cameras or (names if len(names) == 1 else None)
+            if order is None:
+                raise DynamoError(f"policy: got cameras {names} but policy.json names no camera order; "
+                                  f"pass a (V, H, W, 3) array or {{'pixels': ...}} in training view order")
+            missing = [c for c in order if c not in obs]
+            if missing:
+                raise DynamoError(f"policy: camera(s) {missing} missing from the observation (got {names}; trained on {order})")
+            px = [obs[c] for c in order]
+    else:
+        px = obs
+    if isinstance(px, (list, tuple)):
+        px = [np.asarray(v) for v in px]
+    else:
+        px = np.asarray(px)
+        px = [px] if px.ndim == 3 else list(px)
+    if len(px) != n_views:
+        raise DynamoError(f"policy: got {len(px)} camera view(s), trained on {n_views}")
+    out = []
+    for v in px:
+        if v.dtype != np.uint8 or v.ndim != 3 or v.shape[-1] != 3:
+            v = to_uint8_rgb(v[None], "policy: camera image")[0]
+        out.append(resize_frame(np.ascontiguousarray(v), tuple(image_size) if image_size else None))
+    return np.stack(out)
+
+
 class DeployedPolicy:
     def __init__(self, model, meta: dict, encoder=None, device: str = "cpu"):
         self.model = model.to(device).eval()
@@ -34,7 +76,11 @@ class DeployedPolicy:
         c = model.config
         self.obs_horizon, self.action_horizon = c.obs_horizon, c.action_horizon
         self.proprio_dims = int(meta.get("proprio_dims", c.proprio_dims) or 0)
-        self.image_size = tuple(meta.get("image_size") or ()) or None
+        hw = meta.get("image_size") or None
+        self.image_hw = tuple(hw) if hw else None                     # (H, W) the encoder was trained on
+        self.image_size = int(hw[0]) if hw else None                  # the env's square frame size (px)
+        self.n_views = int(meta.get("n_views") or 1)
+        self.cameras = list(meta.get("cameras") or []) or None   # names of the views, in order (imported stores)
         self.env = meta.get("env")
         self.goal = None
         self.reset()
@@ -47,24 +93,24 @@ class DeployedPolicy:
         self._hist: deque = deque(maxlen=self.obs_horizon)
         self._queue: deque = deque()
 
-    def featurize(self, obs: dict) -> np.ndarray:
-        """One observation -> its (D,) feature."""
+    def views(self, obs) -> np.ndarray:
+        """Camera images in any accepted form (see module doc) -> (V, H, W, 3) uint8 at the training size."""
+        return camera_views(obs, self.n_views, self.image_hw, self.cameras)
+
+    def featurize(self, obs, state=None) -> np.ndarray:
+        """One observation (see module doc) -> its (D,) feature."""
+        if state is None and isinstance(obs, dict):
+            state = obs.get("state")
         if self.encoder is None:
-            if "state" not in obs:
+            if state is None:
                 raise DynamoError("policy trained on --encoder state: the observation needs a 'state' entry")
-            f = np.asarray(obs["state"], np.float32).reshape(-1)
+            f = np.asarray(state, np.float32).reshape(-1)
         else:
-            px = np.asarray(obs["pixels"])
-            if px.ndim == 3:
-                px = px[None]
-            if self.image_size and tuple(px.shape[1:3]) != self.image_size:
-                t = torch.as_tensor(px).permute(0, 3, 1, 2).float()
-                t = torch.nn.functional.interpolate(t, size=self.image_size, mode="bilinear", antialias=True,
-                                                    align_corners=False)
-                px = t.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
-            f = encode_frames(self.encoder, px[None], self.device)[0]
+            f = encode_frames(self.encoder, self.views(obs)[None], self.device)[0]
         if self.proprio_dims:
-            f = np.concatenate([f, np.asarray(obs["state"], np.float32).reshape(-1)[: self.proprio_dims]])
+            if state is None:
+                raise DynamoError(f"policy uses the first {self.proprio_dims} state dims: pass act(images, state=...)")
+            f = np.concatenate([f, np.asarray(state, np.float32).reshape(-1)[: self.proprio_dims]])
         return f.astype(np.float32)
 
     def set_goal(self, goal_obs: dict | None) -> None:
@@ -72,8 +118,8 @@ class DeployedPolicy:
         self.goal = None if goal_obs is None else torch.as_tensor(self.featurize(goal_obs))[None]
 
     @torch.no_grad()
-    def act(self, obs: dict) -> np.ndarray:
-        f = torch.as_tensor(self.featurize(obs))
+    def act(self, obs, state=None) -> np.ndarray:
+        f = torch.as_tensor(self.featurize(obs, state))
         if not self._hist:
             self._hist.extend([f] * self.obs_horizon)
         else:
