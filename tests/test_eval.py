@@ -120,3 +120,15 @@ def test_cli_eval_a_trained_policy_dir(tmp_path, capsys):
     assert s["env"] == "pusht" and s["steps"] == 5 and PUSHT_KEYS <= s.keys()
     assert main(["eval", "--policy", str(tmp_path / "pol"), "--env", "toy", "--episodes", "1"]) == 2
     assert "cannot be evaluated on 'toy'" in capsys.readouterr().err
+
+
+class DyingPolicy(HoldPolicy):
+    def act(self, obs):
+        import os
+
+        os._exit(3)  # a worker killed mid-episode (OOM killer, segfault...)
+
+
+def test_a_dead_worker_is_a_clear_error():
+    with pytest.raises(DynamoError, match="worker process died"):
+        rollout.evaluate("pusht", DyingPolicy, 2, workers=2, image_size=16, max_steps=5, progress=False)

@@ -21,6 +21,7 @@ import multiprocessing as mp
 import os
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Callable
 
@@ -147,7 +148,12 @@ def _episodes_in_order(module: str, seed: int, start: int, image_size: int, work
         try:
             top_up()
             while window:
-                yield window.popleft().result()
+                try:
+                    ep = window.popleft().result()
+                except BrokenProcessPool:
+                    raise DynamoError("collect: a worker process died (out of memory? killed?); rerun the same "
+                                      "command to resume, perhaps with fewer --workers") from None
+                yield ep
                 top_up()
         finally:
             for f in window:

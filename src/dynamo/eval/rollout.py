@@ -22,6 +22,7 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Callable
 
@@ -149,9 +150,13 @@ def evaluate(env_name: str, policy_factory: Callable, episodes: int, seed: int =
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx, initializer=_init_worker,
                                      initargs=init) as pool:
-                for r in pool.map(_run_indexed, jobs):  # in episode order
-                    results.append(r)
-                    bar.update(1)
+                try:
+                    for r in pool.map(_run_indexed, jobs):  # in episode order
+                        results.append(r)
+                        bar.update(1)
+                except BrokenProcessPool:
+                    raise DynamoError(f"eval {env_name}: a worker process died (out of memory? killed?); "
+                                      "try fewer --workers") from None
     finally:
         bar.close()
         _WORKER.clear()
