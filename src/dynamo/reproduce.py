@@ -1,0 +1,278 @@
+"""The paper's comparison tables as data: rows (representations / ablations), columns (envs / policy classes), the
+paper's numbers, and the budgets of each scale. The runner that fills them is :mod:`dynamo.cli.reproduce`.
+
+    Table 1  frozen representations x envs, VQ-BeT (mini: the MINI_BUDGETS policy)   absolute metric
+    Table 3  frozen representations x policy classes, Push-T                          absolute metric
+    Table 4  ImageNet / DynaMo random init / DynaMo fine-tuned from ImageNet x envs    absolute metric
+    Table 5  DynaMo ablations x envs                                                  relative to full DynaMo
+    Table 6  ground-truth-action variants x envs                                      relative to full DynaMo
+
+Budgets. ``--scale paper`` is the paper's setting (224 px; DynaMo 40 epochs, BYOL / MoCo 200, MAE 400 from each
+method's ``DEFAULTS``; VQ-BeT / Diffusion / MLP epochs of Tables 11-13; 100 rollouts) and needs a GPU.
+``--scale mini`` fits a 2-core CPU: every self-supervised method sees the same number of encoder images,
+
+    pretrain_images = steps x batch x window x views,
+
+with ``batch = frames_per_step // (window x views)`` (DynaMo: 12 windows x 5 frames; BYOL / MoCo / MAE: 60
+single frames; BYOL-T: 30 pairs; TCN: 7 windows x 8; RPT: 12 x 5) and ``steps = ceil(pretrain_images /
+(batch x window x views))``. "Images seen" counts frames drawn from the dataset: BYOL / MoCo encode each of them
+twice (two augmented views), DynaMo once per window position. The numbers in :data:`MINI_BUDGETS` are placeholders
+until the lead's calibration sets them.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+
+from dynamo import DynamoError
+
+# ---- environments ---------------------------------------------------------------------------------------------
+ENV_METRIC = {"pusht": "final_coverage_mean", "blockpush": "blocks_in_target_mean", "toy": "success_rate"}
+METRIC_LABEL = {"pusht": "final coverage (/1)", "blockpush": "blocks in target (/2)", "toy": "success rate (/1)"}
+PRETRAIN_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "toy": "toy"}
+POLICY_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "toy": None}
+ACTION_DIM = {"pusht": 2, "blockpush": 2, "toy": 2}
+PROPRIO_DIMS = {"pusht": 2, "blockpush": 2, "toy": 2}          # agent / effector x, y: the first two state dims
+BLOCK_DIMS = {"pusht": [2, 3], "blockpush": [2, 3, 5, 6], "toy": [2, 3]}   # state dims of the block(s) position
+PAPER_ENVS = {"kitchen": "Franka Kitchen", "blockpush": "Block Pushing", "pusht": "Push-T", "libero": "LIBERO Goal"}
+
+# where each pretrained representation's weights file is published (nothing is downloaded here)
+WEIGHTS = ("imagenet", "r3m", "vc1", "mvp")
+PUBLISHED = {
+    "imagenet": "torchvision's resnet18-f37072fd.pth (https://download.pytorch.org/models/resnet18-f37072fd.pth)",
+    "r3m": "r3m_18 model.pt (https://github.com/facebookresearch/r3m)",
+    "vc1": "vc1_vitb.pth (https://dl.fbaipublicfiles.com/eai-vc/vc1_vitb.pth)",
+    "mvp": "mae_pretrain_egosoup_vit_base.pth (https://github.com/ir413/mvp)",
+}
+
+
+# ---- rows -----------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Rep:
+    """One row: how its representation is obtained."""
+
+    name: str                      # row key (``--methods``)
+    label: str                     # as printed in the paper
+    kind: str                      # random | weights (a published file) | ssl (pretrained here on the demos)
+    method: str = "dynamo"         # PretrainConfig.method for kind == ssl
+    ablation: str | None = None    # dynamo.config.ABLATIONS key
+    weights: str | None = None     # kind == weights: which file (imagenet | r3m | vc1 | mvp); ssl: init from it
+    min_views: int = 1             # TCN-MV needs several cameras
+
+
+REPS: dict[str, Rep] = {r.name: r for r in [
+    Rep("random", "Random", "random"),
+    Rep("imagenet", "ImageNet", "weights", weights="imagenet"),
+    Rep("r3m", "R3M", "weights", weights="r3m"),
+    Rep("vc1", "VC-1", "weights", weights="vc1"),
+    Rep("mvp", "MVP", "weights", weights="mvp"),
+    Rep("byol", "BYOL", "ssl", "byol"),
+    Rep("byol_t", "BYOL-T", "ssl", "byol_t"),
+    Rep("moco", "MoCo-v3", "ssl", "moco"),
+    Rep("rpt", "RPT", "ssl", "rpt"),
+    Rep("tcn_mv", "TCN-MV", "ssl", "tcn_mv", min_views=2),
+    Rep("tcn_sv", "TCN-SV", "ssl", "tcn_sv"),
+    Rep("mae", "MAE", "ssl", "mae"),
+    Rep("dynamo", "DynaMo", "ssl", "dynamo"),
+    # Table 4
+    Rep("dynamo_ft", "DynaMo (ImageNet fine-tuned)", "ssl", "dynamo", weights="imagenet"),
+    # Table 5
+    Rep("no_forward", "No forward", "ssl", "dynamo", "no_forward"),
+    Rep("no_inverse", "No inverse", "ssl", "dynamo", "no_inverse"),
+    Rep("no_bottleneck", "No bottleneck", "ssl", "dynamo", "no_bottleneck"),
+    Rep("no_cov", "No cov. reg.", "ssl", "dynamo", "no_cov"),
+    Rep("no_stopgrad", "No stop grad.", "ssl", "dynamo", "no_stopgrad"),
+    Rep("short_context", "Short context", "ssl", "dynamo", "short_context"),
+    # Table 6
+    Rep("inverse_gt", "Inverse dynamics only", "ssl", "inverse_gt"),
+    Rep("dynamo_gt", "DynaMo + action labels", "ssl", "dynamo_gt"),
+]}
+
+
+# ---- tables ---------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Table:
+    number: int
+    title: str
+    rows: tuple[str, ...]
+    columns: str                                  # envs | policies
+    paper: dict = field(default_factory=dict)     # row -> paper column (env or policy) -> number
+    relative_to: str | None = None                # rows reported as % of this row (Tables 5, 6)
+    default_envs: tuple[str, ...] = ("pusht",)
+
+
+_T1_ROWS = ("random", "imagenet", "r3m", "vc1", "mvp", "byol", "byol_t", "moco", "rpt", "tcn_mv", "tcn_sv", "mae", "dynamo")
+
+
+def _cols(keys, *rows):
+    return {r[0]: {k: v for k, v in zip(keys, r[1:]) if v is not None} for r in rows}
+
+
+_ENV4 = ("kitchen", "blockpush", "pusht", "libero")
+TABLES: dict[int, Table] = {
+    1: Table(1, "Downstream policy performance on frozen representations", _T1_ROWS, "envs", _cols(
+        _ENV4,
+        ("random", 3.32, 0.07, 0.07, 0.80), ("imagenet", 3.01, 0.12, 0.41, 0.93), ("r3m", 2.84, 0.11, 0.49, 0.89),
+        ("vc1", 2.63, 0.05, 0.38, 0.91), ("mvp", 2.31, 0.00, 0.20, 0.88), ("byol", 3.75, 0.09, 0.23, 0.28),
+        ("byol_t", 3.33, 0.16, 0.34, 0.28), ("moco", 3.28, 0.03, 0.57, 0.70), ("rpt", 3.54, 0.52, 0.56, 0.17),
+        ("tcn_mv", None, 0.07, None, 0.69), ("tcn_sv", 2.41, 0.07, 0.07, 0.76), ("mae", 2.70, 0.00, 0.07, 0.59),
+        ("dynamo", 3.64, 0.65, 0.66, 0.93))),
+    3: Table(3, "Policy classes on frozen representations, Push-T final coverage",
+             tuple(r for r in _T1_ROWS if r != "tcn_mv"), "policies", _cols(
+        ("vqbet", "diffusion", "mlp", "knn"),
+        ("random", 0.07, 0.04, 0.07, 0.01), ("imagenet", 0.41, 0.73, 0.24, 0.09), ("r3m", 0.49, 0.63, 0.27, 0.08),
+        ("vc1", 0.38, 0.63, 0.22, 0.07), ("mvp", 0.20, 0.49, 0.11, 0.08), ("byol", 0.23, 0.40, 0.11, 0.04),
+        ("byol_t", 0.34, 0.50, 0.16, 0.04), ("moco", 0.57, 0.67, 0.30, 0.07), ("rpt", 0.56, 0.62, 0.30, 0.07),
+        ("tcn_sv", 0.07, 0.14, 0.07, 0.01), ("mae", 0.07, 0.06, 0.07, 0.02), ("dynamo", 0.66, 0.73, 0.35, 0.12))),
+    4: Table(4, "Fine-tuning an ImageNet ResNet18 with DynaMo", ("imagenet", "dynamo", "dynamo_ft"), "envs", _cols(
+        _ENV4, ("imagenet", 3.01, 0.12, 0.41, 0.93), ("dynamo", 3.64, 0.65, 0.66, 0.93),
+        ("dynamo_ft", 3.82, 0.67, 0.50, 0.90))),
+    5: Table(5, "Ablations, downstream performance relative to full DynaMo (%)",
+             ("dynamo", "no_forward", "no_inverse", "no_bottleneck", "no_cov", "no_stopgrad", "short_context"),
+             "envs", _cols(
+        _ENV4, ("dynamo", 100, 100, 100, 100), ("no_forward", 34, 8, 44, 33), ("no_inverse", 72, 35, 97, 41),
+        ("no_bottleneck", 92, 22, 9, 75), ("no_cov", 94, 62, 85, 59), ("no_stopgrad", 1, 5, 9, 0),
+        ("short_context", 100, 75, 88, 89)), relative_to="dynamo", default_envs=("toy",)),
+    6: Table(6, "Variants with ground-truth actions, relative to full DynaMo (%)", ("dynamo", "inverse_gt", "dynamo_gt"),
+             "envs", _cols(_ENV4, ("dynamo", 100, 100, 100, 100), ("inverse_gt", 100, 54, 70, 11),
+                           ("dynamo_gt", 97, 29, 94, 86)), relative_to="dynamo"),
+}
+POLICY_CLASSES = ("vqbet", "diffusion", "mlp", "knn")
+POLICY_LABEL = {"vqbet": "VQ-BeT", "diffusion": "Diffusion", "mlp": "MLP (chunking)", "knn": "kNN"}
+
+
+def get_table(number: int) -> Table:
+    if int(number) not in TABLES:
+        raise DynamoError(f"--table {number}: known tables are {', '.join(map(str, TABLES))}")
+    return TABLES[int(number)]
+
+
+# ---- budgets --------------------------------------------------------------------------------------------------
+# --scale mini: a 2-core CPU. PLACEHOLDERS until the lead's calibration (issue 5) sets the final numbers.
+MINI_BUDGETS: dict = {
+    "image_size": {"pusht": 64, "toy": 64, "blockpush": 96},        # px, square
+    "episodes": {"pusht": 100, "toy": 120, "blockpush": 100},       # expert demonstrations collected (seed 0)
+    "pretrain_images": 18_000,     # encoder images seen per method = steps x batch x window x views
+    "frames_per_step": 60,         # batch = frames_per_step // (window x views)  (DynaMo 12 x 5 -> 300 steps)
+    "ckpt_every": 100,             # pretraining checkpoints (a killed run resumes from the last one)
+    "arch": "resnet18",            # the paper's ResNet18 for every method but MAE
+    "mae_arch": "vit_tiny",        # MAE's ViT at CPU scale (ViT-B at paper scale)
+    "pretrain_overrides": {},      # any PretrainConfig field for every method (e.g. {"lr": 3e-4})
+    "policy": "mlp",               # Tables 1, 4-6 policy class (the paper: VQ-BeT)
+    "policy_overrides": {          # per policy class: PolicyConfig fields (after the env preset)
+        "mlp": dict(obs_horizon=2, pred_horizon=8, action_horizon=4, input_noise=0.05, lr=3e-4, steps=3000),
+        "vqbet": dict(steps=3000, batch_size=256),
+        "diffusion": dict(steps=3000, n_layer=4, n_emb=128, lr=1e-3),
+        "knn": dict(),
+    },
+    "eval_episodes": {"pusht": 20, "toy": 20, "blockpush": 10},
+    "eval_workers": 1,
+    "eval_max_steps": None,        # None: the env's own step limit (Push-T 300, toy 80, blockpush 350)
+}
+
+# --scale paper: the paper's settings, for a GPU (appendix B: Tables 7-13; 100 rollouts per evaluation).
+PAPER_BUDGETS: dict = {
+    "image_size": {"pusht": 224, "toy": 224, "blockpush": 224},
+    "episodes": {"pusht": 206, "toy": 1000, "blockpush": 1000},
+    "pretrain_images": None,       # None: epochs from the preset (DynaMo 40) and each method's DEFAULTS (200 / 400)
+    "frames_per_step": None,
+    "ckpt_every": 500,
+    "arch": "resnet18",
+    "mae_arch": "vit_b16",
+    "pretrain_overrides": {},
+    "policy": "vqbet",
+    "policy_overrides": {
+        "vqbet": {"pusht": dict(epochs=5000), "blockpush": dict(epochs=300), "toy": dict(epochs=300)},
+        "diffusion": {"pusht": dict(epochs=2000), "blockpush": dict(epochs=2000), "toy": dict(epochs=2000)},
+        "mlp": {"pusht": dict(epochs=2000), "blockpush": dict(epochs=2000), "toy": dict(epochs=2000)},
+        "knn": {},
+    },
+    "eval_episodes": {"pusht": 100, "toy": 100, "blockpush": 100},
+    "eval_workers": 8,
+    "eval_max_steps": None,
+}
+SCALES = {"mini": MINI_BUDGETS, "paper": PAPER_BUDGETS}
+
+
+def budget(scale: str, overrides: dict | None = None) -> dict:
+    """The scale's budget dict with ``overrides`` applied; dotted keys reach into nested dicts
+    (``{"image_size.pusht": 96, "policy_overrides.mlp.steps": 500}``)."""
+    if scale not in SCALES:
+        raise DynamoError(f"--scale {scale}: known scales are {', '.join(SCALES)}")
+    b = copy.deepcopy(SCALES[scale])
+    for key, val in (overrides or {}).items():
+        *path, last = key.split(".")
+        d = b
+        for p in path:
+            if not isinstance(d.get(p), dict):
+                raise DynamoError(f"budget key {key!r}: {p!r} is not a group of settings")
+            d = d[p]
+        if not path and last not in b:
+            raise DynamoError(f"unknown budget key {key!r}; known: {', '.join(b)}")
+        d[last] = val
+    return b
+
+
+def per_env(b: dict, key: str, env: str):
+    v = b[key]
+    if isinstance(v, dict):
+        if env not in v:
+            raise DynamoError(f"budget {key!r} has no entry for env {env!r}")
+        return v[env]
+    return v
+
+
+def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action_dim: int,
+                    weights: dict | None = None):
+    """(PretrainConfig, window) of an ssl row: env preset, the method's DEFAULTS, ablation, and the scale's budget
+    (mini: steps and batch so that steps x batch x window x views = pretrain_images, see the module doc)."""
+    from dynamo.config import PRESETS, make_config
+    from dynamo.ssl import build_objective, objective_module
+
+    preset = PRETRAIN_PRESET[env]
+    overrides = dict(getattr(objective_module(rep.method), "DEFAULTS", {})) if rep.method != "dynamo" else {}
+    overrides["method"] = rep.method
+    if rep.method == "mae":
+        size = per_env(b, "image_size", env)
+        overrides.update(arch=b["mae_arch"], arch_kwargs={"img_size": size})
+    else:
+        overrides["arch"] = b["arch"]
+    if rep.weights:  # fine-tuning (Table 4): the *_ft preset (lr 1e-5, no forward-dynamics dropout, cosine)
+        path = (weights or {}).get(rep.weights)
+        if f"{preset}_ft" in PRESETS:
+            preset = f"{preset}_ft"
+        else:
+            overrides.update(lr=1e-5, fd_dropout=0.0, schedule="cosine")
+        overrides["init"] = f"{rep.weights}:{path}"
+    overrides.update(b.get("pretrain_overrides") or {})
+    overrides.update(seed=int(seed), ckpt_every=int(b["ckpt_every"]))
+    cfg = make_config(preset, overrides, ablation=rep.ablation)
+    window = build_objective(cfg, n_views=n_views, action_dim=action_dim).window
+    if b.get("pretrain_images"):
+        per_sample = window * n_views
+        batch = max(1, int(b["frames_per_step"]) // per_sample)
+        steps = max(1, math.ceil(int(b["pretrain_images"]) / (batch * per_sample)))
+        cfg = make_config(preset, {**overrides, "batch_size": batch, "steps": steps}, ablation=rep.ablation)
+    return cfg, window
+
+
+def budget_split(cfg, window: int, n_views: int) -> dict:
+    """How a method's pretraining budget splits: steps x batch x window x views = images (mini), or epochs (paper)."""
+    d = {"batch": int(cfg.batch_size), "window": int(window), "views": int(n_views)}
+    if cfg.steps:
+        d.update(steps=int(cfg.steps), images=int(cfg.steps) * int(cfg.batch_size) * int(window) * int(n_views))
+    else:
+        d["epochs"] = cfg.epochs
+    return d
+
+
+def policy_overrides(b: dict, policy: str, env: str, seed: int, proprio: bool) -> dict:
+    o = dict(b["policy_overrides"].get(policy, {}))
+    if o and all(isinstance(v, dict) for v in o.values()):   # per-env entries (paper scale)
+        o = dict(o.get(env, {}))
+    o["seed"] = int(seed)
+    if proprio:
+        o["proprio_dims"] = PROPRIO_DIMS[env]
+    return o

@@ -1,0 +1,130 @@
+"""dynamo reproduce: the tables as data, budgets equal in images seen, and a tiny cached, resumable run.
+
+The tiny run is Table 1 on a 6-episode toy store at 32 px: Random and DynaMo (4 pretraining steps of a small CNN),
+an MLP policy of 20 steps, 2 evaluation episodes of 20 steps; ImageNet (no file given) and R3M (a path that does
+not exist) must come out as "weights missing" rows. A second run must skip every stage, and a pretraining run
+whose encoder file is gone must resume from its checkpoint without retraining a step.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+
+import pytest
+import torch
+
+from dynamo import DynamoError
+from dynamo import reproduce as R
+from dynamo.cli.reproduce import reproduce
+
+torch.set_num_threads(1)
+
+TINY = {
+    "image_size.toy": 32, "episodes.toy": 6, "pretrain_images": 40, "frames_per_step": 10, "ckpt_every": 2,
+    "arch": "small_cnn", "pretrain_overrides": {"arch_kwargs": {"embed_dim": 32, "width": 8}, "n_layer": 1,
+                                                "n_head": 2, "n_embd": 32},
+    "policy_overrides.mlp": dict(obs_horizon=2, pred_horizon=4, action_horizon=4, hidden_dim=32, depth=2, steps=20,
+                                 batch_size=32),
+    "eval_episodes.toy": 2, "eval_max_steps": 20,
+}
+
+
+def _run(out, **kw):
+    return reproduce(1, envs=["toy"], seeds=1, out=out, methods=["random", "imagenet", "r3m", "dynamo"],
+                     weights={"r3m": str(out / "no-such-file.pt")}, budget_overrides=TINY, progress=False,
+                     say=lambda *_: None, **kw)
+
+
+def _stage_log(out):
+    return [json.loads(line) for line in (out / "stages.jsonl").read_text().splitlines()]
+
+
+def test_tiny_report_cache_and_resume(tmp_path):
+    out = tmp_path / "report"
+    t0 = time.time()
+    res = _run(out)
+    assert res["failed"] == 0
+    for name in ("table.md", "table.csv", "plot.png", "neighbours.png", "results.json", "budgets.json"):
+        assert (out / name).is_file(), name
+    for png in ("plot.png", "neighbours.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    rows = {r["row"]: r for r in csv.DictReader(open(out / "table.csv"))}
+    assert set(rows) == {"random", "imagenet", "r3m", "dynamo"}             # missing weights: kept, not dropped
+    assert rows["imagenet"]["status"].startswith("weights missing: give --imagenet")
+    assert rows["r3m"]["status"].startswith("weights missing:") and "no-such-file.pt" in rows["r3m"]["status"]
+    for r in ("random", "dynamo"):
+        assert rows[r]["status"] == "ok" and rows[r]["n_seeds"] == "1"
+        assert 0.0 <= float(rows[r]["mean"]) <= 1.0                         # toy success rate
+        assert rows[r]["probe_r2_mean"] != ""
+    assert rows["dynamo"]["paper"] == ""                                      # toy: the paper has no such column
+    md = (out / "table.md").read_text()
+    assert "weights missing" in md and "DynaMo" in md and "4x2x5x1=40" in md   # the budget split is documented
+    nn = res["neighbour_figure"]
+    assert set(nn["neighbours"]) == {"Random", "DynaMo"} and all(len(v) == 20 for v in nn["neighbours"].values())
+
+    first = _stage_log(out)
+    print({s["kind"] + "/" + s["group"]: s["seconds"] for s in first}, time.time() - t0)
+    assert [s["status"] for s in first] == ["ran"] * len(first)
+    assert {s["kind"] for s in first} == {"collect", "pretrain", "probe", "policy", "eval"}
+    outputs = {s["output"]: (out / s["output"]).stat().st_mtime_ns for s in first}
+
+    # a rerun skips every stage: nothing re-run, no output rewritten
+    res2 = _run(out)
+    second = _stage_log(out)[len(first):]
+    assert len(second) == len(first) and all(s["status"] == "cached" for s in second)
+    assert {s["output"]: (out / s["output"]).stat().st_mtime_ns for s in first} == outputs
+    assert res2["records"] == res["records"]
+
+    # an interrupted pretraining run (encoder not yet written) resumes from its checkpoint: no step is retrained
+    run_dir = next((out / "runs" / "toy").iterdir())
+    n_logged = len((run_dir / "log.jsonl").read_text().splitlines())
+    (run_dir / "encoder.safetensors").unlink()
+    _run(out)
+    third = _stage_log(out)[2 * len(first):]
+    assert [s["kind"] for s in third if s["status"] == "ran"] == ["pretrain"]
+    assert (run_dir / "encoder.safetensors").is_file()
+    assert len((run_dir / "log.jsonl").read_text().splitlines()) == n_logged
+    assert time.time() - t0 < 90
+
+
+def test_budgets_equal_images_seen():
+    b = R.budget("mini")
+    seen = {}
+    for m in ("dynamo", "byol", "byol_t", "moco", "tcn_sv", "mae", "rpt"):
+        cfg, window = R.pretrain_config(R.REPS[m], "pusht", 0, b, n_views=1, action_dim=2)
+        split = R.budget_split(cfg, window, 1)
+        assert split["batch"] == b["frames_per_step"] // window
+        seen[m] = split["images"]
+        assert b["pretrain_images"] <= seen[m] < b["pretrain_images"] + split["batch"] * window
+    assert seen["dynamo"] == b["pretrain_images"]
+    mae, _ = R.pretrain_config(R.REPS["mae"], "pusht", 0, b, 1, 2)
+    assert mae.arch == b["mae_arch"] and mae.arch_kwargs["img_size"] == b["image_size"]["pusht"]
+    abl, _ = R.pretrain_config(R.REPS["no_cov"], "toy", 0, b, 1, 2)
+    assert abl.cov_coef == 0.0
+    paper, _ = R.pretrain_config(R.REPS["moco"], "pusht", 0, R.budget("paper"), 1, 2)
+    assert paper.steps is None and paper.epochs == 200 and paper.batch_size == 1024
+
+
+def test_budget_overrides_and_tables():
+    b = R.budget("mini", {"image_size.pusht": 96, "policy_overrides.mlp.steps": 7})
+    assert b["image_size"]["pusht"] == 96 and b["policy_overrides"]["mlp"]["steps"] == 7
+    assert R.MINI_BUDGETS["image_size"]["pusht"] == 64                     # the module's dict is untouched
+    with pytest.raises(DynamoError, match="unknown budget key"):
+        R.budget("mini", {"no_such": 1})
+    assert R.TABLES[1].paper["dynamo"]["pusht"] == 0.66 and R.TABLES[3].paper["moco"]["diffusion"] == 0.67
+    assert R.TABLES[5].paper["no_stopgrad"]["blockpush"] == 5 and R.TABLES[5].relative_to == "dynamo"
+    for t in R.TABLES.values():
+        assert all(r in R.REPS for r in t.rows)
+
+
+def test_relative_summary():
+    from dynamo.eval.report import summarise
+
+    recs = [{"row": "dynamo", "label": "DynaMo", "column": "toy", "values": [0.5, 0.7]},
+            {"row": "no_cov", "label": "No cov", "column": "toy", "values": [0.3, 0.3]}]
+    s = {r["row"]: r for r in summarise(recs, relative_to="dynamo")}
+    assert s["dynamo"]["relative_mean"] == pytest.approx(100.0)
+    assert s["no_cov"]["relative_mean"] == pytest.approx(50.0) and s["no_cov"]["relative_std"] == pytest.approx(0.0)
