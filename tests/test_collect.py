@@ -84,14 +84,14 @@ def _fake_module(fail_odd=True):
         frames = np.full((T, 1, image_size, image_size, 3), seed % 251, np.uint8)
         ok = not (fail_odd and seed % 2)
         return {"frames": frames, "state": np.full((T, 5), seed, np.float32), "action": np.zeros((T, 2), np.float32),
-                "success": ok, "metrics": {"seed": seed, "success": ok}}
+                "success": ok, "metrics": {"success": ok}}
 
     return types.SimpleNamespace(expert_episode=expert_episode)
 
 
 def test_failed_episodes_are_skipped_deterministically(tmp_path, monkeypatch):
     monkeypatch.setattr(C, "env_module", lambda name: _fake_module())
-    monkeypatch.setattr(C, "_episode", lambda module, seed, size: _fake_module().expert_episode(seed, size))
+    monkeypatch.setattr(C, "_episode", lambda module, seed, size: (seed, _fake_module().expert_episode(seed, size)))
     store = C.collect("toy", 3, image_size=8, seed=0, out=tmp_path / "f.zarr", progress=False)
     assert list(zarr.open_group(str(store.path))["meta"]["episode_seeds"][:]) == [0, 2, 4]
     assert store.n_episodes == 3 and list(store.episode_lengths) == [3, 5, 3]
@@ -140,7 +140,7 @@ def test_cli_collect_json(tmp_path, capsys, monkeypatch):
     import json
 
     monkeypatch.setattr(C, "env_module", lambda name: _fake_module(fail_odd=False))
-    monkeypatch.setattr(C, "_episode", lambda module, seed, size: _fake_module(False).expert_episode(seed, size))
+    monkeypatch.setattr(C, "_episode", lambda module, seed, size: (seed, _fake_module(False).expert_episode(seed, size)))
     assert main(["collect", "toy", "--episodes", "2", "--image-size", "8", "--out", str(tmp_path / "d"),
                  "--no-progress", "--json"]) == 0
     s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -44,9 +44,9 @@ def _init_worker():
     os.environ["OMP_NUM_THREADS"] = "1"
 
 
-def _episode(module: str, seed: int, image_size: int) -> dict:
-    """Worker: one expert episode of env module ``module`` (picklable by name)."""
-    return importlib.import_module(module).expert_episode(seed, image_size)
+def _episode(module: str, seed: int, image_size: int) -> tuple[int, dict]:
+    """Worker: (seed, one expert episode of env module ``module``) (the module goes by name: picklable)."""
+    return seed, importlib.import_module(module).expert_episode(seed, image_size)
 
 
 def dataset_attrs(env_name: str, image_size: int, seed: int) -> dict:
@@ -99,7 +99,7 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
     bar = _progress(episodes, n_done, env_name, enabled=progress)
     tried = failed = 0
     try:
-        for ep in _episodes_in_order(spec.module, seed, next_i, image_size, workers, max_candidates - next_i,
+        for ep_seed, ep in _episodes_in_order(spec.module, seed, next_i, image_size, workers, max_candidates - next_i,
                                      lambda: episodes - writer.n_episodes):
             tried += 1
             if not ep["success"]:
@@ -107,7 +107,7 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
                 bar.set_postfix(failed=failed, tried=tried)
                 continue
             bar.set_postfix(failed=failed, tried=tried, refresh=False)
-            seeds_arr.append(np.array([ep["metrics"]["seed"]], dtype=np.int64))
+            seeds_arr.append(np.array([ep_seed], dtype=np.int64))
             writer.add_episode(frames=ep["frames"], state=ep.get("state"), action=ep.get("action"))
             bar.update(1)
             if on_episode is not None:
@@ -124,7 +124,7 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
 
 def _episodes_in_order(module: str, seed: int, start: int, image_size: int, workers: int, budget: int,
                        need: Callable[[], int]):
-    """Yield expert episodes of candidates start, start+1, ... (at most ``budget``) in seed order.
+    """Yield (seed, expert episode) for candidates start, start+1, ... (at most ``budget``) in seed order.
 
     With workers, up to 2 per worker run ahead, but never more than ``need()`` (episodes still wanted)."""
     seeds = iter([candidate_seed(seed, i) for i in range(start, start + max(budget, 0))])
@@ -149,11 +149,11 @@ def _episodes_in_order(module: str, seed: int, start: int, image_size: int, work
             top_up()
             while window:
                 try:
-                    ep = window.popleft().result()
+                    result = window.popleft().result()
                 except BrokenProcessPool:
                     raise DynamoError("collect: a worker process died (out of memory? killed?); rerun the same "
                                       "command to resume, perhaps with fewer --workers") from None
-                yield ep
+                yield result
                 top_up()
         finally:
             for f in window:
