@@ -9,6 +9,7 @@ For every parameter tensor w with gradient g (SGD with momentum mu and a layer-w
 
 Biases and normalisation parameters (tensors with ndim <= 1) get neither weight decay nor the trust ratio
 (plain SGD with momentum), as in both papers. The trainer sets ``lr`` per step (warmup + cosine).
+The step builds u in place in each ``.grad`` (foreach ops, one pass per op): grads are consumed by a step.
 """
 
 from __future__ import annotations
@@ -29,22 +30,27 @@ class LARS(torch.optim.Optimizer):
             with torch.enable_grad():
                 loss = closure()
         for g in self.param_groups:
-            for w in g["params"]:
-                if w.grad is None:
-                    continue
-                u = w.grad
-                if w.ndim > 1:
-                    u = u.add(w, alpha=g["weight_decay"])
-                    w_norm, u_norm = torch.linalg.vector_norm(w), torch.linalg.vector_norm(u)
-                    eta = torch.where((w_norm > 0) & (u_norm > 0), g["trust_coefficient"] * w_norm / u_norm,
-                                      torch.ones_like(w_norm))
-                    u = u * eta
-                state = self.state[w]
-                if "mu" not in state:
-                    state["mu"] = torch.zeros_like(w)
-                m = state["mu"]
-                m.mul_(g["momentum"]).add_(u)
-                w.add_(m, alpha=-g["lr"])
+            params = [w for w in g["params"] if w.grad is not None]
+            if not params:
+                continue
+            for w in params:
+                if "mu" not in self.state[w]:
+                    self.state[w]["mu"] = torch.zeros_like(w)
+            # u = g (+ wd * w, scaled by the trust ratio, for weight tensors), built in place in .grad (the trainer
+            # clears grads before every backward); one fused pass per op over all tensors (foreach)
+            ws = [w for w in params if w.ndim > 1]
+            if ws:
+                us = [w.grad for w in ws]
+                torch._foreach_add_(us, ws, alpha=g["weight_decay"])
+                wn = torch.stack(torch._foreach_norm(ws))
+                un = torch.stack(torch._foreach_norm(us))
+                eta = torch.where((wn > 0) & (un > 0), g["trust_coefficient"] * wn / un, torch.ones_like(wn))
+                torch._foreach_mul_(us, list(eta.unbind()))
+            us = [w.grad for w in params]
+            mus = [self.state[w]["mu"] for w in params]
+            torch._foreach_mul_(mus, g["momentum"])
+            torch._foreach_add_(mus, us)
+            torch._foreach_add_(params, mus, alpha=-g["lr"])
         return loss
 
 
