@@ -122,7 +122,7 @@ def build_module(policy_dir) -> tuple[nn.Module, dict, tuple, list[str]]:
         "resize": "PIL bilinear, antialiased (dynamo.data.formats._common.resize_frame), no crop",
         "shapes": {"images": "(h, V, H, W, 3) uint8", "state": "(h, ds) float32", "chunk": "(p, da) float32"},
     }
-    return mod.eval(), meta, example, inputs
+    return mod.eval().requires_grad_(False), meta, example, inputs
 
 
 def export_policy(policy_dir, fmt: str, out) -> dict:
