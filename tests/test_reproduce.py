@@ -96,9 +96,11 @@ def test_budgets_equal_images_seen():
     for m in ("dynamo", "byol", "byol_t", "moco", "tcn_sv", "mae", "rpt"):
         cfg, window = R.pretrain_config(R.REPS[m], "pusht", 0, b, n_views=1, action_dim=2)
         split = R.budget_split(cfg, window, 1)
-        assert split["batch"] == b["frames_per_step"] // window
+        per = {"byol": 2, "byol_t": 2, "moco": 2, "tcn_sv": 3, "mae": 1}.get(m, window)   # online-encoder images
+        assert split["per_sample"] == per and split["batch"] == b["frames_per_step"] // per
         seen[m] = split["images"]
-        assert b["pretrain_images"] <= seen[m] < b["pretrain_images"] + split["batch"] * window
+        assert seen[m] == split["steps"] * split["batch"] * per
+        assert b["pretrain_images"] <= seen[m] < b["pretrain_images"] + split["batch"] * per
     assert seen["dynamo"] == b["pretrain_images"]
     mae, _ = R.pretrain_config(R.REPS["mae"], "pusht", 0, b, 1, 2)
     assert mae.arch == b["mae_arch"] and mae.arch_kwargs["img_size"] == b["image_size"]["pusht"]

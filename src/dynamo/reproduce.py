@@ -9,15 +9,17 @@ paper's numbers, and the budgets of each scale. The runner that fills them is :m
 
 Budgets. ``--scale paper`` is the paper's setting (224 px; DynaMo 40 epochs, BYOL / MoCo 200, MAE 400 from each
 method's ``DEFAULTS``; VQ-BeT / Diffusion / MLP epochs of Tables 11-13; 100 rollouts) and needs a GPU.
-``--scale mini`` fits a 2-core CPU: every self-supervised method sees the same number of encoder images,
+``--scale mini`` fits a 2-core CPU: every self-supervised method's online encoder sees the same number of images,
 
-    pretrain_images = steps x batch x window x views,
+    pretrain_images = steps x batch x images per sample x views,
 
-with ``batch = frames_per_step // (window x views)`` (DynaMo: 12 windows x 5 frames; BYOL / MoCo / MAE: 60
-single frames; BYOL-T: 30 pairs; TCN: 7 windows x 8; RPT: 12 x 5) and ``steps = ceil(pretrain_images /
-(batch x window x views))``. "Images seen" counts frames drawn from the dataset: BYOL / MoCo encode each of them
-twice (two augmented views), DynaMo once per window position. The numbers in :data:`MINI_BUDGETS` are placeholders
-until the lead's calibration sets them.
+where images per sample is what the online encoder takes from each batch element (as in
+benchmarks/baselines_throughput.py): the window for DynaMo, RPT and the ground-truth-action variants (5 frames),
+2 augmented views for BYOL, BYOL-T and MoCo-v3, 3 for TCN (anchor, positive, negative), 1 for MAE. The batch is
+``frames_per_step // (images per sample x views)`` (DynaMo 12 windows x 5; BYOL / MoCo 30 x 2; TCN 20 x 3; MAE 60)
+and ``steps = ceil(pretrain_images / (batch x images per sample x views))``, so every method also takes about the
+same number of optimiser steps. EMA target encoders (BYOL, MoCo) run on top, without gradients. The numbers in
+:data:`MINI_BUDGETS` are placeholders until the lead's calibration sets them.
 """
 
 from __future__ import annotations
@@ -224,10 +226,18 @@ def per_env(b: dict, key: str, env: str):
     return v
 
 
+# online-encoder images per batch element and camera view; methods not listed: their window (every frame encoded)
+ENCODER_IMAGES_PER_SAMPLE = {"byol": 2, "byol_t": 2, "moco": 2, "tcn_sv": 3, "tcn_mv": 3, "mae": 1}
+
+
+def images_per_sample(method: str, window: int) -> int:
+    return ENCODER_IMAGES_PER_SAMPLE.get(method, int(window))
+
+
 def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action_dim: int,
                     weights: dict | None = None):
     """(PretrainConfig, window) of an ssl row: env preset, the method's DEFAULTS, ablation, and the scale's budget
-    (mini: steps and batch so that steps x batch x window x views = pretrain_images, see the module doc)."""
+    (mini: steps and batch so that steps x batch x images per sample x views = pretrain_images, see the module doc)."""
     from dynamo.config import PRESETS, make_config
     from dynamo.ssl import build_objective, objective_module
 
@@ -251,7 +261,7 @@ def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action
     cfg = make_config(preset, overrides, ablation=rep.ablation)
     window = build_objective(cfg, n_views=n_views, action_dim=action_dim).window
     if b.get("pretrain_images"):
-        per_sample = window * n_views
+        per_sample = images_per_sample(rep.method, window) * n_views
         batch = max(1, int(b["frames_per_step"]) // per_sample)
         steps = max(1, math.ceil(int(b["pretrain_images"]) / (batch * per_sample)))
         cfg = make_config(preset, {**overrides, "batch_size": batch, "steps": steps}, ablation=rep.ablation)
@@ -259,10 +269,12 @@ def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action
 
 
 def budget_split(cfg, window: int, n_views: int) -> dict:
-    """How a method's pretraining budget splits: steps x batch x window x views = images (mini), or epochs (paper)."""
-    d = {"batch": int(cfg.batch_size), "window": int(window), "views": int(n_views)}
+    """How a method's pretraining budget splits: steps x batch x images per sample x views = images (mini; the window
+    is the frames each sample holds), or epochs (paper)."""
+    ips = images_per_sample(cfg.method, window)
+    d = {"batch": int(cfg.batch_size), "window": int(window), "per_sample": ips, "views": int(n_views)}
     if cfg.steps:
-        d.update(steps=int(cfg.steps), images=int(cfg.steps) * int(cfg.batch_size) * int(window) * int(n_views))
+        d.update(steps=int(cfg.steps), images=int(cfg.steps) * int(cfg.batch_size) * ips * int(n_views))
     else:
         d["epochs"] = cfg.epochs
     return d

@@ -290,7 +290,8 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                         run_dir = out / "runs" / env / key
                         cell.spec = str(run_dir)
                         split = budgets[env][row]
-                        what = (f"{split['steps']} steps x {split['batch']} x {window} x {n_views} = {split['images']} images"
+                        what = (f"{split['steps']} steps x {split['batch']} x {split['per_sample']} x {n_views} = "
+                                f"{split['images']} encoder images"
                                 if "steps" in split else f"{split['epochs']} epochs")
                         deps = [runner.add(Stage("pretrain", f"pretrain {env}/{row} seed {pseed} ({what})",
                                                  run_dir / "encoder.safetensors",
@@ -400,7 +401,7 @@ def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, devi
     for (row, column), cs in groups.items():
         env, pol = cs[0].env, cs[0].policy
         metric = R.ENV_METRIC[env]
-        values, r2, br2, statuses = [], [], [], []
+        values, r2, br2, bknn, statuses = [], [], [], [], []
         for c in sorted(cs, key=lambda c: c.seed):
             if c.status != "ok":
                 statuses.append(c.status)
@@ -412,7 +413,9 @@ def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, devi
             pr = _read_json(c.probe.done) if c.probe is not None and c.probe.finished() else None
             if pr:
                 r2.append(pr["linear_r2_mean"])
-                br2.append(float(np.mean([pr["linear_r2"][i] for i in R.BLOCK_DIMS[env]])))
+                bd = R.BLOCK_DIMS[env]
+                br2.append(float(np.mean([pr["linear_r2"][i] for i in bd])))
+                bknn.append(float(sum(pr["knn_error"][i] for i in bd) / max(sum(pr["knn_error_random"][i] for i in bd), 1e-12)))
             ev = _read_json(c.eval.done) if c.eval is not None and c.eval.finished() else None
             if ev:
                 values.append(float(ev["summary"][metric]))
@@ -422,7 +425,8 @@ def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, devi
         paper_col = pol if tab.columns == "policies" else env
         paper = tab.paper.get(row, {}).get(paper_col) if (tab.columns == "envs" or env == "pusht") else None
         records.append({"row": row, "label": R.REPS[row].label, "column": column, "env": env, "policy": pol,
-                        "metric": metric, "values": values, "probe_r2": r2, "probe_block_r2": br2, "paper": paper,
+                        "metric": metric, "values": values, "probe_r2": r2, "probe_block_r2": br2, "probe_block_knn": bknn,
+                        "paper": paper,
                         "status": status})
 
     pol_names = sorted({c.policy for c in cells})
@@ -432,15 +436,19 @@ def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, devi
         + "; ".join(f"{e}: {R.METRIC_LABEL[e]}" for e in envs) + ".",
         f"Policy: {', '.join(pol_names)} on the frozen embeddings"
         + (" + proprioception (agent position)" if proprio else " alone (no proprioception)") + ".",
-        "Probe R² all / block: ridge regression from the frozen embedding to the ground-truth state, fit on training "
-        "episodes, R² on held-out episodes, mean over all state dims / over the block position dims.",
+        "Probe (does the encoder see the block?): block R² = ridge regression from the frozen embedding to the block "
+        "position, fit on training episodes, R² on held-out episodes (1 = read exactly); block kNN = mean block-position "
+        "error of the 20 nearest training frames in embedding space / that of 20 random frames (0 = exact, 1 = blind). "
+        "table.csv also has the R² mean over all state dims.",
     ]
     for env, per in budgets.items():
         parts = []
         for row, s in per.items():
-            parts.append(f"{row} {s['steps']}x{s['batch']}x{s['window']}x{s['views']}={s['images']}" if "steps" in s
+            parts.append(f"{row} {s['steps']}x{s['batch']}x{s['per_sample']}x{s['views']}={s['images']}" if "steps" in s
                          else f"{row} {s['epochs']} epochs (batch {s['batch']})")
-        notes.append(f"Pretraining budget on {env} (steps x batch x window x views = images): " + ", ".join(parts) + ".")
+        notes.append(f"Pretraining budget on {env} (steps x batch x online-encoder images per sample x views = "
+                     "encoder images; per sample: DynaMo/RPT the window, BYOL/MoCo 2 views, TCN 3, MAE 1): "
+                     + ", ".join(parts) + ".")
     title = f"Table {tab.number} ({scale} scale): {tab.title}"
     rep = write_report(out, title, records, relative_to=tab.relative_to, notes=notes)
 

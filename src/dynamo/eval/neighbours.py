@@ -56,7 +56,7 @@ def neighbour_figure(store: EpisodeStore, embeddings: dict[str, np.ndarray], out
     def img(i):
         return store.frames(int(i), int(i) + 1)[0, 0]     # (H, W, 3), first view
 
-    fig, axes = plt.subplots(len(names), k + 1, figsize=(0.9 * (k + 1), 1.05 * len(names) + 0.3), squeeze=False)
+    fig, axes = plt.subplots(len(names), k + 1, figsize=(0.9 * (k + 1), 1.15 * len(names) + 0.4), squeeze=False)
     for r, m in enumerate(names):
         for c in range(k + 1):
             ax = axes[r][c]
@@ -68,7 +68,8 @@ def neighbour_figure(store: EpisodeStore, embeddings: dict[str, np.ndarray], out
                 ax.imshow(img(nn[m][c - 1]))
         title = m + (f"  (block error vs random: {ratio[m]:.2f})" if m in ratio else "")
         axes[r][1].text(0.0, 1.12, title, transform=axes[r][1].transAxes, fontsize=7, ha="left", va="bottom")
-    fig.subplots_adjust(left=0.01, right=0.99, top=0.95, bottom=0.01, wspace=0.05, hspace=0.45)
+    fig.subplots_adjust(left=0.01, right=0.99, top=1.0 - 0.35 / (1.15 * len(names) + 0.4), bottom=0.01, wspace=0.05,
+                        hspace=0.45)
     with atomic_path(out) as tmp:
         fig.savefig(str(tmp), dpi=90, format="png")
     plt.close(fig)

@@ -9,6 +9,7 @@ A *cell record* (what :func:`write_report` takes) is a dict::
     values            the metric of each finished seed, in seed order
     probe_r2          held-out linear-probe R^2 (mean over state dims) of each seed's representation
     probe_block_r2    the same over the block position dims only
+    probe_block_knn   block-position error of the 20 nearest training frames / that of 20 random ones, per seed
     paper             the paper's number (absolute, or % for relative tables) or None
     status            "ok" | "pending" | "weights missing: ..." | "n/a: ..." | "failed: ..."
 
@@ -47,6 +48,7 @@ def summarise(records: list[dict], relative_to: str | None = None) -> list[dict]
         r["mean"], r["std"] = _mean_std(r.get("values", []))
         r["probe_r2_mean"] = _mean_std(r.get("probe_r2", []))[0]
         r["probe_block_r2_mean"] = _mean_std(r.get("probe_block_r2", []))[0]
+        r["probe_block_knn_mean"] = _mean_std(r.get("probe_block_knn", []))[0]
         r["relative_mean"] = r["relative_std"] = None
         base = ref.get(r["column"])
         if relative_to and r["mean"] is not None and base:
@@ -96,7 +98,7 @@ def write_markdown(path, title: str, records: list[dict], relative_to: str | Non
     head = ["Representation"]
     for c in cols:
         head += [f"{c}: ours{' (% of ' + labels.get(relative_to, relative_to) + ')' if rel else ''} (paper)",
-                 f"{c}: probe R² all / block"]
+                 f"{c}: probe block R² / block kNN"]
     lines = [f"# {title}", ""]
     lines += list(notes) + ([""] if notes else [])
     lines.append("| " + " | ".join(head) + " |")
@@ -109,8 +111,8 @@ def write_markdown(path, title: str, records: list[dict], relative_to: str | Non
                 cells += ["", ""]
                 continue
             cells.append(_cell_text(r, rel))
-            cells.append(f"{_fmt(r['probe_r2_mean'])} / {_fmt(r['probe_block_r2_mean'])}"
-                         if r["probe_r2_mean"] is not None else "—")
+            cells.append(f"{_fmt(r['probe_block_r2_mean'])} / {_fmt(r['probe_block_knn_mean'])}"
+                         if r["probe_block_r2_mean"] is not None else "—")
         lines.append("| " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
     with atomic_path(path) as tmp:
@@ -119,7 +121,7 @@ def write_markdown(path, title: str, records: list[dict], relative_to: str | Non
 
 
 CSV_FIELDS = ["row", "label", "column", "metric", "n_seeds", "mean", "std", "values", "paper", "relative_mean",
-              "relative_std", "probe_r2_mean", "probe_block_r2_mean", "status"]
+              "relative_std", "probe_r2_mean", "probe_block_r2_mean", "probe_block_knn_mean", "status"]
 
 
 def write_csv(path, records: list[dict]) -> None:
@@ -135,6 +137,7 @@ def write_csv(path, records: list[dict]) -> None:
                     "values": " ".join(f"{v:.4f}" for v in vals), "paper": r.get("paper"),
                     "relative_mean": r["relative_mean"], "relative_std": r["relative_std"],
                     "probe_r2_mean": r["probe_r2_mean"], "probe_block_r2_mean": r["probe_block_r2_mean"],
+                    "probe_block_knn_mean": r["probe_block_knn_mean"],
                     "status": r.get("status", "ok"),
                 })
 
@@ -170,7 +173,10 @@ def write_plot(path, title: str, records: list[dict], relative_to: str | None = 
         metric = next((r.get("metric") for r in records if r["column"] == c), "")
         ax.set_title(f"{c}" + (f" ({metric})" if metric else ""), fontsize=9)
         ax.set_ylabel("% of full DynaMo" if rel else "ours (bars) vs paper (—)", fontsize=8)
-    fig.suptitle(title, fontsize=10)
+        ax.set_ylim(bottom=0.0)
+    import textwrap
+
+    fig.suptitle("\n".join(textwrap.wrap(title, 60)), fontsize=9)
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(str(tmp), dpi=110, format="png")
