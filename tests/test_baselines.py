@@ -20,7 +20,6 @@ from dynamo.data.store import write_store
 from dynamo.envs.toy import expert_episode
 from dynamo.train import Trainer
 
-torch.set_num_threads(1)
 
 SMALL_CNN = dict(arch="small_cnn", arch_kwargs={"embed_dim": 32, "width": 16})
 TINY_VIT = dict(arch="vit_tiny", arch_kwargs={"img_size": 32, "patch_size": 8, "embed_dim": 64, "depth": 2,

@@ -14,7 +14,6 @@ import torchvision
 from dynamo import DynamoError
 from dynamo.encoders import PRETRAINED_LOADERS, load_encoder
 
-torch.set_num_threads(1)
 MEAN = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
 STD = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
 
