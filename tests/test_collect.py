@@ -176,3 +176,19 @@ def test_sigkilled_cli_collection_resumes(reference, tmp_path):
     a, b = arrays(reference), arrays(out)
     for k in a:
         assert np.array_equal(a[k], b[k]), k
+
+
+def test_killed_before_the_first_episode_starts_afresh(tmp_path, monkeypatch):
+    monkeypatch.setattr(C, "env_module", lambda name: _fake_module(fail_odd=False))
+    monkeypatch.setattr(C, "_episode", lambda module, seed, size: (seed, _fake_module(False).expert_episode(seed, size)))
+
+    def boom(module, seed, size):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(C, "_episode", boom)
+        with pytest.raises(KeyboardInterrupt):
+            C.collect("toy", 2, image_size=8, out=tmp_path / "d", progress=False)
+    assert (tmp_path / "d.partial").exists() and not (tmp_path / "d").exists()
+    store = C.collect("toy", 2, image_size=8, out=tmp_path / "d", progress=False)
+    assert store.n_episodes == 2

@@ -17,6 +17,7 @@ the partial store's attrs (env, image size, seed) must match, its whole episodes
 from __future__ import annotations
 
 import importlib
+import json
 import multiprocessing as mp
 import os
 from collections import deque
@@ -74,6 +75,8 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
         raise DynamoError(f"--workers must be positive, got {workers}")
     out = Path(out)
     attrs = dataset_attrs(env_name, image_size, seed)
+    if getattr(module, "STATE_NAMES", None):
+        attrs["state_names"] = list(module.STATE_NAMES)
     if out.exists():
         _check_existing(out, attrs)
         store = EpisodeStore(out)
@@ -83,7 +86,7 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
                           "choose another --out")
     max_candidates = int(max_candidates or 3 * episodes + 20)
 
-    writer = EpisodeWriter(out, attrs=attrs, resume=True)  # refuses a partial dataset with other attrs
+    writer = EpisodeWriter(out, attrs=attrs, resume=_resumable(out, attrs))  # refuses a partial with other attrs
     meta = writer.root["meta"]
     if "episode_seeds" not in meta:
         meta.zeros("episode_seeds", shape=(0,), chunks=(4096,), dtype=np.int64)
@@ -158,6 +161,27 @@ def _episodes_in_order(module: str, seed: int, start: int, image_size: int, work
         finally:
             for f in window:
                 f.cancel()
+
+
+def _resumable(out: Path, attrs: dict) -> bool:
+    """Resume ``<out>.partial`` unless it is ours and holds no whole episode yet (killed before the first one
+    was written: then it starts afresh). A partial with other attrs is left to EpisodeWriter to refuse."""
+    tmp = out.with_name(out.name + ".partial")
+    if not tmp.exists():
+        return True
+    try:
+        root = _zarr_group(tmp)
+        ours = {k: v for k, v in root.attrs.items() if k != "views"} == json.loads(json.dumps(attrs))
+        empty = "views" not in root.attrs and len(root["meta"]["episode_ends"]) == 0
+    except Exception:  # not a readable zarr group: let EpisodeWriter report it
+        return True
+    return not (ours and empty)
+
+
+def _zarr_group(path: Path):
+    import zarr
+
+    return zarr.open_group(str(path), mode="r")
 
 
 def _check_existing(out: Path, attrs: dict) -> None:
