@@ -16,10 +16,12 @@ the partial store's attrs (env, image size, seed) must match, its whole episodes
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import multiprocessing as mp
 import os
+import signal
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -41,8 +43,28 @@ def candidate_seed(seed: int, i: int) -> int:
     return int(seed) * SEED_STRIDE + int(i)
 
 
-def _init_worker():
-    os.environ["OMP_NUM_THREADS"] = "1"
+@contextlib.contextmanager
+def worker_pool(workers: int, initializer: Callable | None = None, initargs: tuple = ()):
+    """A ProcessPoolExecutor of spawned workers that ignore Ctrl-C (the parent handles it). When the parent
+    stops early (interrupt, error, or it has what it needs) the workers are terminated at once rather than
+    left to finish their episode."""
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                               initargs=(initializer, initargs))
+    try:
+        yield pool
+    except BaseException:
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _worker_init(initializer, initargs):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if initializer is not None:
+        initializer(*initargs)
 
 
 def _episode(module: str, seed: int, image_size: int) -> tuple[int, dict]:
@@ -137,8 +159,7 @@ def _episodes_in_order(module: str, seed: int, start: int, image_size: int, work
                 return
             yield _episode(module, s, image_size)
         return
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
+    with worker_pool(workers) as pool:
         window: deque = deque()
 
         def top_up():

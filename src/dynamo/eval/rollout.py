@@ -17,11 +17,9 @@ max_coverage_mean, success_rate, episodes).
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Callable
@@ -29,7 +27,7 @@ from typing import Callable
 import numpy as np
 
 from dynamo import DynamoError
-from dynamo.data.collect import EVAL_SEED_BASE, SEED_STRIDE
+from dynamo.data.collect import EVAL_SEED_BASE, SEED_STRIDE, worker_pool
 from dynamo.envs import base as envs
 from dynamo.utils import write_json
 
@@ -147,9 +145,7 @@ def evaluate(env_name: str, policy_factory: Callable, episodes: int, seed: int =
                 results.append(_run_indexed(j))
                 bar.update(1)
         else:
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx, initializer=_init_worker,
-                                     initargs=init) as pool:
+            with worker_pool(min(workers, len(jobs)), _init_worker, init) as pool:
                 try:
                     for r in pool.map(_run_indexed, jobs):  # in episode order
                         results.append(r)
