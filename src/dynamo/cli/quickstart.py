@@ -95,14 +95,15 @@ def _probe_random_arch(cfg, data):
     import torch
 
     from dynamo.data.store import EpisodeStore
-    from dynamo.encoders.embed import embed_store
     from dynamo.encoders.resnet import build_encoder
     from dynamo.eval.probes import probe_embeddings
+    from dynamo.policies.cache import embed_store
 
     torch.manual_seed(cfg.seed)
     enc = build_encoder(cfg.arch, **cfg.arch_kwargs).eval()
+    enc.weights_hash = f"random-{cfg.arch}-{cfg.seed}-{json.dumps(cfg.arch_kwargs, sort_keys=True)}"
     store = EpisodeStore(data)
-    emb = embed_store(enc, store)
+    emb = embed_store(store, enc, batch_size=256)
     r = probe_embeddings(emb, store)
     r["embed_std"] = float(emb.std(0).mean())
     return r

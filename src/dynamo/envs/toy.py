@@ -27,6 +27,7 @@ R_AGENT = 0.035
 R_BLOCK = 0.035          # contact radius; rendered as a square of side 2 * R_BLOCK * 0.9
 SUCCESS_RADIUS = 0.05
 MAX_STEPS = 80
+DISTRACTORS = ("momentum", "jumpy")
 STATE_NAMES = ["agent_x", "agent_y", "block_x", "block_y", "target_x", "target_y", "arm_cos", "arm_sin"]
 
 _COL_BG1, _COL_BG2 = np.array([30, 30, 38.0]), np.array([44, 44, 56.0])
@@ -39,7 +40,11 @@ _COL_TARGET = np.array([40, 220, 80.0])
 class ToyPushEnv(gym.Env if gym is not None else object):
     metadata = {"render_modes": ["rgb_array"]}
 
-    def __init__(self, image_size: int = 64, max_steps: int = MAX_STEPS, seed: int | None = None):
+    def __init__(self, image_size: int = 64, max_steps: int = MAX_STEPS, seed: int | None = None,
+                 distractor: str = "momentum"):
+        if distractor not in DISTRACTORS:
+            raise ValueError(f"distractor must be one of {DISTRACTORS}, got {distractor!r}")
+        self.distractor = distractor
         self.image_size = int(image_size)
         self.max_steps = max_steps
         if gym is not None:
@@ -84,13 +89,18 @@ class ToyPushEnv(gym.Env if gym is not None else object):
         if dist < R_AGENT + R_BLOCK:
             n = d / max(dist, 1e-9)
             self.block = np.clip(self.agent + n * (R_AGENT + R_BLOCK), R_BLOCK, 1 - R_BLOCK)
-        # the distractor: an arm swinging with its own momentum, independent of the action
-        self.arm_omega = 0.92 * self.arm_omega + self._rng.normal(0, 0.03)
+        # the distractor: an arm swinging independently of the action, either with its own momentum
+        # (predictable from the past frames) or in random jumps (unpredictable from the past)
+        if self.distractor == "momentum":
+            self.arm_omega = 0.92 * self.arm_omega + self._rng.normal(0, 0.03)
+        else:
+            self.arm_omega = self._rng.normal(0, 0.35)
         self.arm_delta += self.arm_omega
         if abs(self.arm_delta) > 1.2:                          # bounce off the ends of the swing
             self.arm_delta = np.sign(self.arm_delta) * 2.4 - self.arm_delta
             self.arm_omega = -self.arm_omega
-        self.stripe_phase = (self.stripe_phase + self.stripe_speed) % 1.0
+        jump = self._rng.uniform(0, 1) if self.distractor == "jumpy" else 0.0
+        self.stripe_phase = (self.stripe_phase + self.stripe_speed + jump) % 1.0
         self.t += 1
         info = self._info()
         terminated = bool(info["success"])
@@ -188,9 +198,9 @@ def make_expert(env: ToyPushEnv) -> ToyExpert:
     return ToyExpert(env)
 
 
-def expert_episode(seed: int, image_size: int = 64) -> dict:
+def expert_episode(seed: int, image_size: int = 64, distractor: str = "momentum") -> dict:
     """One scripted demonstration: frames (T,1,S,S,3), state (T,8), action (T,2); obs_t is what a_t saw."""
-    env = ToyPushEnv(image_size=image_size)
+    env = ToyPushEnv(image_size=image_size, distractor=distractor)
     obs, info = env.reset(seed=seed)
     expert = ToyExpert(env, seed=seed + 1)
     frames, states, actions, infos = [], [], [], [info]

@@ -1,7 +1,8 @@
 """Does the encoder see what matters? Probes on frozen embeddings, always scored on held-out episodes.
 
 - linear: ridge regression from standardised embeddings to each ground-truth state dimension, fit on the
-  training episodes (ridge strength chosen on an inner split of them), R^2 reported on the held-out episodes.
+  training episodes (ridge strength chosen on an inner split of them), out-of-sample R^2 on the held-out
+  episodes: 1 - SSE / SS about the training mean (0 = no better than predicting the training mean).
 - knn: the paper's Fig. 2 as a number. For each held-out frame, its k nearest training frames in embedding
   space (Euclidean); the mean absolute state error between the frame and its neighbours, per state dimension,
   beside the same error for k random training frames (what an encoder that sees nothing would give).
@@ -39,10 +40,13 @@ def ridge_predict(X: np.ndarray, W: np.ndarray) -> np.ndarray:
     return np.concatenate([X, np.ones((len(X), 1))], 1) @ W
 
 
-def r2_score(y: np.ndarray, yhat: np.ndarray) -> np.ndarray:
-    """Per-column R^2 = 1 - SSE / SST (SST about the held-out mean)."""
+def r2_score(y: np.ndarray, yhat: np.ndarray, y_ref_mean: np.ndarray | None = None) -> np.ndarray:
+    """Per-column R^2 = 1 - SSE / SST. Out of sample, SST is taken about ``y_ref_mean`` (the training mean):
+    the gain over predicting the training mean, which stays meaningful when a dimension is nearly constant
+    in the held-out episodes (e.g. a per-episode target position)."""
     sse = ((y - yhat) ** 2).sum(0)
-    sst = ((y - y.mean(0)) ** 2).sum(0)
+    ref = y.mean(0) if y_ref_mean is None else y_ref_mean
+    sst = ((y - ref) ** 2).sum(0)
     return 1.0 - sse / np.maximum(sst, 1e-12)
 
 
@@ -56,12 +60,12 @@ def linear_probe(Xtr, Ytr, Xte, Yte, ep_tr=None, alphas=(1e-2, 1e-1, 1, 10, 100,
         scores = []
         for a in alphas:
             W = ridge_fit(Xtr[~inner_val], Ytr[~inner_val], a)
-            scores.append(r2_score(Ytr[inner_val], ridge_predict(Xtr[inner_val], W)).mean())
+            scores.append(r2_score(Ytr[inner_val], ridge_predict(Xtr[inner_val], W), Ytr[~inner_val].mean(0)).mean())
         alpha = alphas[int(np.argmax(scores))]
     else:
         alpha = 1.0
     W = ridge_fit(Xtr, Ytr, alpha)
-    return r2_score(Yte, ridge_predict(Xte, W))
+    return r2_score(Yte, ridge_predict(Xte, W), Ytr.mean(0))
 
 
 def knn_indices(Xq: np.ndarray, Xdb: np.ndarray, k: int, chunk: int = 1024) -> np.ndarray:
@@ -129,11 +133,11 @@ def probe_embeddings(emb: np.ndarray, store: EpisodeStore, k: int = 20, val_frac
 def probe(encoder_spec: str, data, k: int = 20, val_fraction: float = 0.1, seed: int = 0, device=None,
           progress: bool = False) -> dict:
     from dynamo.encoders import load_encoder
-    from dynamo.encoders.embed import embed_store
+    from dynamo.policies.cache import embed_store
 
     store = EpisodeStore(data)
     enc = load_encoder(encoder_spec, device=device or "cpu")
-    emb = embed_store(enc, store, progress=progress)
+    emb = embed_store(store, enc, batch_size=256, device=device or "cpu", progress=progress)  # cached beside the data
     out = probe_embeddings(emb, store, k=k, val_fraction=val_fraction, seed=seed)
     out["encoder"] = encoder_spec
     out["embed_std"] = float(emb.std(0).mean())

@@ -1,0 +1,57 @@
+"""Probes: they read what an embedding holds, and only ever score on held-out episodes."""
+
+import json
+
+import numpy as np
+import pytest
+
+from dynamo import DynamoError
+from dynamo.cli import main
+from dynamo.eval.probes import probe_embeddings, r2_score, ridge_fit, ridge_predict
+
+
+def test_ridge_and_r2_by_hand():
+    X = np.array([[0.0], [1.0], [2.0], [3.0]])
+    Y = 2 * X + 1
+    W = ridge_fit(X, Y, alpha=0.0)
+    np.testing.assert_allclose(W.ravel(), [2.0, 1.0], atol=1e-9)
+    assert r2_score(Y, ridge_predict(X, W))[0] == pytest.approx(1.0)
+    assert r2_score(Y, np.full_like(Y, Y.mean()))[0] == pytest.approx(0.0)
+
+
+def test_state_embedding_reads_perfectly_and_noise_reads_nothing(toy_store):
+    state = toy_store.array("state")
+    rng = np.random.default_rng(0)
+    good = probe_embeddings(np.concatenate([state, 0.01 * rng.normal(size=(len(state), 8))], 1).astype(np.float32), toy_store, k=5)
+    assert min(good["linear_r2"][:6]) > 0.98
+    # Fig. 2 as a number: an embedding that holds only the block finds neighbours with the block, not the arm
+    block_only = probe_embeddings(np.concatenate([state[:, 2:4], 0.001 * rng.normal(size=(len(state), 2))], 1)
+                                  .astype(np.float32), toy_store, k=5)
+    ratio = np.array(block_only["knn_error"]) / np.array(block_only["knn_error_random"])
+    assert ratio[2] < 0.3 and ratio[3] < 0.3 and ratio[6] > 0.7 and ratio[7] > 0.7
+    noise = probe_embeddings(rng.normal(size=(len(state), 16)).astype(np.float32), toy_store, k=5)
+    assert max(noise["linear_r2"]) < 0.2
+    assert all(0.7 < a / b < 1.3 for a, b in zip(noise["knn_error"], noise["knn_error_random"]))
+
+
+def test_a_memorising_embedding_scores_nothing_on_held_out_episodes(toy_store):
+    """Each frame gets a random code; the probe could fit the training frames perfectly (more dims than frames),
+    so a probe scored on its own training data would report R^2 ~ 1. Held out, it must report ~0 or less."""
+    n = toy_store.n_steps
+    codes = np.random.default_rng(1).normal(size=(n, n + 10)).astype(np.float32)
+    r = probe_embeddings(codes, toy_store, k=5)
+    assert r["linear_r2_mean"] < 0.2
+    assert r["n_test_frames"] > 0 and r["n_train_frames"] + r["n_test_frames"] == n
+
+
+def test_probe_errors_and_cli_json(toy_store, tmp_path, capsys):
+    with pytest.raises(DynamoError, match="rows"):
+        probe_embeddings(np.zeros((3, 4), np.float32), toy_store)
+    with pytest.raises(DynamoError, match="NaN"):
+        probe_embeddings(np.full((toy_store.n_steps, 4), np.nan, np.float32), toy_store)
+    assert main(["probe", "--encoder", "random", "--data", str(toy_store.path), "--k", "5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("linear_r2", "linear_r2_mean", "knn_error", "knn_error_random", "nn_action_mse"):
+        assert key in out
+    assert len(out["linear_r2"]) == 8 and out["state_names"][2] == "block_x"
+    assert main(["probe", "--encoder", str(tmp_path / "nope"), "--data", str(toy_store.path)]) == 2
