@@ -79,7 +79,7 @@ def test_tiny_report_cache_and_resume(tmp_path):
     assert res2["records"] == res["records"]
 
     # an interrupted pretraining run (encoder not yet written) resumes from its checkpoint: no step is retrained
-    run_dir = next((out / "runs" / "toy").iterdir())
+    run_dir = next((out / "runs" / "toy32px-6ep").iterdir())
     n_logged = len((run_dir / "log.jsonl").read_text().splitlines())
     (run_dir / "encoder.safetensors").unlink()
     _run(out)
@@ -130,3 +130,19 @@ def test_relative_summary():
     s = {r["row"]: r for r in summarise(recs, relative_to="dynamo")}
     assert s["dynamo"]["relative_mean"] == pytest.approx(100.0)
     assert s["no_cov"]["relative_mean"] == pytest.approx(50.0) and s["no_cov"]["relative_std"] == pytest.approx(0.0)
+
+
+def test_table4_finetunes_from_the_imagenet_file(tmp_path):
+    import torchvision
+
+    path = tmp_path / "resnet18-f37072fd.pth"           # a random ResNet18 in torchvision's release layout
+    torch.save(torchvision.models.resnet18(weights=None).state_dict(), path)
+    out = tmp_path / "t4"
+    res = reproduce(4, envs=["toy"], seeds=1, out=out, methods=["imagenet", "dynamo_ft"],
+                    weights={"imagenet": str(path)}, budget_overrides=TINY, progress=False, say=lambda *_: None)
+    assert res["failed"] == 0
+    rec = {r["row"]: r for r in res["records"]}
+    assert set(rec) == {"imagenet", "dynamo_ft"} and all(len(r["values"]) == 1 for r in rec.values())
+    ft = json.loads(next((out / "runs" / "toy32px-6ep").glob("dynamo_ft-*/config.json")).read_text())["config"]
+    assert ft["init"] == f"imagenet:{path}" and ft["lr"] == 1e-5 and ft["arch"] == "resnet18"
+    assert rec["dynamo_ft"]["paper"] is None and R.TABLES[4].paper["dynamo_ft"]["pusht"] == 0.50

@@ -172,6 +172,7 @@ MINI_BUDGETS: dict = {
     "eval_episodes": {"pusht": 20, "toy": 20, "blockpush": 10},
     "eval_workers": 1,
     "eval_max_steps": None,        # None: the env's own step limit (Push-T 300, toy 80, blockpush 350)
+    "eval_device": "cpu",          # rollout workers' encoder device ("auto": the run's --device)
 }
 
 # --scale paper: the paper's settings, for a GPU (appendix B: Tables 7-13; 100 rollouts per evaluation).
@@ -194,6 +195,7 @@ PAPER_BUDGETS: dict = {
     "eval_episodes": {"pusht": 100, "toy": 100, "blockpush": 100},
     "eval_workers": 8,
     "eval_max_steps": None,
+    "eval_device": "auto",
 }
 SCALES = {"mini": MINI_BUDGETS, "paper": PAPER_BUDGETS}
 
@@ -249,7 +251,8 @@ def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action
         overrides.update(arch=b["mae_arch"], arch_kwargs={"img_size": size})
     else:
         overrides["arch"] = b["arch"]
-    if rep.weights:  # fine-tuning (Table 4): the *_ft preset (lr 1e-5, no forward-dynamics dropout, cosine)
+    if rep.weights:
+        overrides["arch"] = "resnet18"       # ImageNet weights are a torchvision ResNet18  # fine-tuning (Table 4): the *_ft preset (lr 1e-5, no forward-dynamics dropout, cosine)
         path = (weights or {}).get(rep.weights)
         if f"{preset}_ft" in PRESETS:
             preset = f"{preset}_ft"
@@ -257,6 +260,8 @@ def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action
             overrides.update(lr=1e-5, fd_dropout=0.0, schedule="cosine")
         overrides["init"] = f"{rep.weights}:{path}"
     overrides.update(b.get("pretrain_overrides") or {})
+    if rep.weights:                          # ImageNet weights are a torchvision ResNet18
+        overrides.update(arch="resnet18", arch_kwargs={})
     overrides.update(seed=int(seed), ckpt_every=int(b["ckpt_every"]))
     cfg = make_config(preset, overrides, ablation=rep.ablation)
     window = build_objective(cfg, n_views=n_views, action_dim=action_dim).window

@@ -2,11 +2,11 @@
 
 For each cell (representation x env or policy class x seed) the stages are
 
-    collect   expert demonstrations of the env            REPORT/data/<env><px>px-<N>ep/          (once per env)
-    pretrain  the representation (self-supervised rows)   REPORT/runs/<env>/<row>-s<seed>-<hash>/ (resumes ckpt/)
-    probe     held-out linear-probe R^2, kNN error        REPORT/probes/<env>/<rep>.json
-    policy    policy head on the frozen embeddings        REPORT/policies/<env>/<rep>-<policy>-s<seed>-<hash>/
-    eval      rollouts with the env's metric              REPORT/evals/<env>/<policy folder>-<hash>.json
+    collect   expert demonstrations of the env            REPORT/data/D/   D = <env><px>px-<N>ep   (once per env)
+    pretrain  the representation (self-supervised rows)   REPORT/runs/D/<row>-s<seed>-<hash>/      (resumes ckpt/)
+    probe     held-out linear-probe R^2, kNN error        REPORT/probes/D/<rep>.json
+    policy    policy head on the frozen embeddings        REPORT/policies/D/<rep>-<policy>-s<seed>-<hash>/
+    eval      rollouts with the env's metric              REPORT/evals/D/<policy folder>-<hash>.json
 
 Each output is written atomically and its name hashes the settings that made it, so a rerun skips every finished
 stage (and a changed budget makes new ones), and an interrupted pretraining run resumes from its checkpoint. Every
@@ -52,6 +52,8 @@ def add_parser(sub):
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a budget entry, dotted for nested ones: --set pretrain_images=30000 "
                         "--set image_size.pusht=96 --set policy_overrides.mlp.steps=500")
+    p.add_argument("--dry-run", action="store_true",
+                   help="list the stages (finished or to run) and the time-left estimate from REPORT/stages.jsonl; run nothing")
     p.add_argument("--device", default=None)
     p.add_argument("--no-progress", action="store_true", help="no per-step progress bars (the stage lines remain)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
@@ -76,7 +78,7 @@ def run(args) -> int:
     result = reproduce(args.table, scale=args.scale, envs=_csv(args.envs), seeds=args.seeds, out=args.out,
                        policies=_csv(args.policy), methods=_csv(args.methods), proprio=args.proprio, weights=weights,
                        budget_overrides=overrides, share_pretraining=args.share_pretraining, device=args.device,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, dry_run=args.dry_run)
     print(result["table_text"])
     if args.json:
         print_json({k: v for k, v in result.items() if k not in ("table_text",)})
@@ -155,6 +157,20 @@ class Runner:
                 unknown += 1
         return total, unknown
 
+    def plan_summary(self) -> dict:
+        """What a run would do: every stage with its state, and the estimate (nothing is run)."""
+        order = list(self.stages.values())
+        pending = [s for s in order if not s.finished()]
+        secs, unknown = self.estimate(pending)
+        lines = [f"{'done ' if s.finished() else 'to do'}  {s.kind:8s} {s.name}" for s in order]
+        lines.append(f"{len(order) - len(pending)} of {len(order)} stages finished; the rest: ~{_fmt_time(secs)}"
+                     + (f" (+{unknown} stage(s) of a kind not timed yet)" if unknown else ""))
+        counts = {}
+        for s in pending:
+            counts[s.kind] = counts.get(s.kind, 0) + 1
+        return {"table_text": "\n".join(lines), "failed": 0, "stages": len(order), "pending": counts,
+                "estimate_s": round(secs), "untimed_stages": unknown}
+
     def run(self) -> None:
         order = list(self.stages.values())
         n = len(order)
@@ -206,7 +222,8 @@ class Cell:
 
 def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="report", policies=None, methods=None,
               proprio: bool = False, weights: dict | None = None, budget_overrides: dict | None = None,
-              share_pretraining: bool = False, device: str | None = None, progress: bool = True, say=print) -> dict:
+              share_pretraining: bool = False, device: str | None = None, progress: bool = True, say=print,
+              dry_run: bool = False) -> dict:
     """Run (or continue) one table; returns a summary dict (records, paths, failed count, table text)."""
     from dynamo import reproduce as R
     from dynamo.envs.base import get_spec
@@ -284,10 +301,14 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                             hashes[path] = _file_hash(path)
                         cell.spec, key = f"{rep.weights}:{path}", f"{rep.name}-{hashes[path]}"
                     else:
-                        cfg, window = R.pretrain_config(rep, env, pseed, b, n_views, R.ACTION_DIM[env], weights)
+                        try:
+                            cfg, window = R.pretrain_config(rep, env, pseed, b, n_views, R.ACTION_DIM[env], weights)
+                        except Exception as e:  # a method that cannot be configured: its row says why
+                            cell.status = f"failed: {type(e).__name__}: {str(e).splitlines()[0][:200] if str(e) else ''}"
+                            continue
                         budgets.setdefault(env, {})[row] = R.budget_split(cfg, window, n_views)
                         key = f"{rep.name}-s{pseed}-{_short_hash([cfg.to_dict(), data.name])}"
-                        run_dir = out / "runs" / env / key
+                        run_dir = out / "runs" / data.name / key
                         cell.spec = str(run_dir)
                         split = budgets[env][row]
                         what = (f"{split['steps']} steps x {split['batch']} x {split['per_sample']} x {n_views} = "
@@ -297,21 +318,25 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                                                  run_dir / "encoder.safetensors",
                                                  functools.partial(_pretrain, cfg, data, run_dir, device, progress),
                                                  rep.method, [collect_st]))]
-                    ppath = out / "probes" / env / f"{key}.json"
+                    ppath = out / "probes" / data.name / f"{key}.json"
                     cell.probe = runner.add(Stage("probe", f"probe {env}/{row} seed {pseed}", ppath,
                                                   functools.partial(_probe, cell.spec, data, device, ppath), "", deps))
                     po = R.policy_overrides(b, pol, env, seed, proprio)
-                    pdir = out / "policies" / env / f"{key}-{pol}-s{seed}-{_short_hash([po, R.POLICY_PRESET[env]])}"
+                    pdir = out / "policies" / data.name / f"{key}-{pol}-s{seed}-{_short_hash([po, R.POLICY_PRESET[env]])}"
                     pst = runner.add(Stage("policy", f"{pol} policy on {env}/{row} seed {seed}", pdir / "policy.json",
                                            functools.partial(_policy, data, cell.spec, pol, pdir, R.POLICY_PRESET[env],
                                                              po, device, progress), pol, deps))
                     episodes, workers = int(R.per_env(b, "eval_episodes", env)), int(b["eval_workers"])
                     max_steps = b.get("eval_max_steps")
-                    epath = out / "evals" / env / f"{pdir.name}-{_short_hash([episodes, size, max_steps])}.json"
+                    edev = device if b.get("eval_device", "cpu") == "auto" else b.get("eval_device", "cpu")
+                    epath = out / "evals" / data.name / f"{pdir.name}-{_short_hash([episodes, size, max_steps])}.json"
                     cell.eval = runner.add(Stage("eval", f"eval {env}/{row}/{pol} seed {seed} ({episodes} episodes)",
                                                  epath, functools.partial(_eval, env, pdir, episodes, seed, workers,
-                                                                          size, max_steps, epath, progress), env, [pst]))
+                                                                          size, max_steps, edev, epath, progress),
+                                                 env, [pst]))
     write_json(out / "budgets.json", budgets)
+    if dry_run:
+        return runner.plan_summary()
     interrupted = False
     try:
         runner.run()
@@ -364,11 +389,11 @@ def _policy(data, spec, policy, pdir, preset, overrides, device, progress):
     train_policy(data, spec, policy, pdir, env=preset, overrides=overrides, device=device, progress=progress)
 
 
-def _eval(env, pdir, episodes, seed, workers, size, max_steps, epath, progress):
+def _eval(env, pdir, episodes, seed, workers, size, max_steps, device, epath, progress):
     from dynamo.eval.rollout import evaluate
     from dynamo.policies.deploy import load_policy
 
-    evaluate(env, functools.partial(load_policy, str(pdir)), episodes, seed=seed, workers=workers, image_size=size,
+    evaluate(env, functools.partial(load_policy, str(pdir), device=device), episodes, seed=seed, workers=workers, image_size=size,
              max_steps=max_steps, out=epath, progress=progress)
 
 
@@ -405,6 +430,7 @@ def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, devi
         for c in sorted(cs, key=lambda c: c.seed):
             if c.status != "ok":
                 statuses.append(c.status)
+                failed += c.status.startswith("failed")
                 continue
             err = _cell_error(c)
             if err:

@@ -95,10 +95,10 @@ def write_markdown(path, title: str, records: list[dict], relative_to: str | Non
     by = {(r["row"], r["column"]): r for r in records}
     labels = {r["row"]: r["label"] for r in records}
     rel = relative_to is not None
+    envs = _ordered(records, "env") if all("env" in r for r in records) else []
     head = ["Representation"]
-    for c in cols:
-        head += [f"{c}: ours{' (% of ' + labels.get(relative_to, relative_to) + ')' if rel else ''} (paper)",
-                 f"{c}: probe block R² / block kNN"]
+    head += [f"{c}: ours{' (% of ' + labels.get(relative_to, relative_to) + ')' if rel else ''} (paper)" for c in cols]
+    head += [f"{e}: probe block R² / block kNN" for e in envs]     # one per env: the representation, not the policy
     lines = [f"# {title}", ""]
     lines += list(notes) + ([""] if notes else [])
     lines.append("| " + " | ".join(head) + " |")
@@ -107,12 +107,11 @@ def write_markdown(path, title: str, records: list[dict], relative_to: str | Non
         cells = [labels[row]]
         for c in cols:
             r = by.get((row, c))
-            if r is None:
-                cells += ["", ""]
-                continue
-            cells.append(_cell_text(r, rel))
-            cells.append(f"{_fmt(r['probe_block_r2_mean'])} / {_fmt(r['probe_block_knn_mean'])}"
-                         if r["probe_block_r2_mean"] is not None else "—")
+            cells.append("" if r is None else _cell_text(r, rel))
+        for e in envs:
+            r = next((r for r in records if r["row"] == row and r["env"] == e and r["probe_block_r2_mean"] is not None),
+                     None)
+            cells.append("—" if r is None else f"{_fmt(r['probe_block_r2_mean'])} / {_fmt(r['probe_block_knn_mean'])}")
         lines.append("| " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
     with atomic_path(path) as tmp:
