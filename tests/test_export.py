@@ -15,7 +15,7 @@ from dynamo.cli import main
 def encoder_run(tmp_path_factory):
     from dynamo.encoders import SmallCNNEncoder, save_encoder
 
-    torch.manual_seed(0)
+    torch.manual_seed(7)  # not test_policies' encoder: the embedding cache beside toy_store is keyed by weights, not precision
     run = tmp_path_factory.mktemp("enc") / "run"
     save_encoder(SmallCNNEncoder(embed_dim=16, width=8), run, {"arch": "small_cnn", "arch_kwargs": {"embed_dim": 16, "width": 8}})
     return run
@@ -84,7 +84,8 @@ def test_onnx_export_acts_like_python(tmp_path, toy_store, encoder_run, fp32):
     want = _python_actions(pol, ep, 10)
     run = load_exported(tmp_path / "knn.onnx")
     got = np.stack([run.act(f) for f in ep["frames"][:10]])
-    assert np.allclose(got, want, atol=1e-5), np.abs(got - want).max()
+    # onnxruntime's own float32 convolutions: ~1e-5 here, against actions of size ~3e-2
+    assert np.allclose(got, want, atol=1e-4), np.abs(got - want).max()
 
 
 def test_cli_export_and_check(tmp_path, toy_store, encoder_run, capsys):
