@@ -50,7 +50,7 @@ def workflow(tmp_path_factory):
     data, train, run, pol, rep = d / "data", d / "train", d / "run", d / "knn", d / "report"
     assert main(["import", "video", str(d / "recording"), "--out", str(data), "--image-size", "32", "--no-progress"]) == 0
     assert main(["eval-offline", "--data", str(data), "--holdout", "2", "--write-train", str(train)]) == 0
-    w = imagenet_like_weights(d / "resnet18.pth")
+    w = imagenet_like_weights(d / "resnet18.pth", seed=123)   # not `random:0`'s init, so the test can tell them apart
     assert main(["pretrain", "--data", str(train), "--preset", "allegro_ft", "--init", f"imagenet:{w}", "--steps", "3",
                  "--batch-size", "4", "--set", "val_fraction=0", "--out", str(run), "--no-progress"]) == 0
     assert main(["train-policy", "--encoder", str(run), "--data", str(train), "--policy", "knn", "--out", str(pol),
@@ -69,6 +69,15 @@ def test_workflow_end_to_end(workflow, capsys):
     assert meta["cameras"] == ["front"] and meta["image_size"] == [32, 32]
     enc = json.loads((w["run"] / "encoder.json").read_text())
     assert enc["preset"] == "allegro_ft"
+    # fine-tuned from the given weights (lr 1e-5, 3 steps: still close to them), not from a random init
+    from safetensors.torch import load_file
+
+    tuned = load_file(str(w["run"] / "encoder.safetensors"))["net.conv1.weight"]
+    init = torch.load(w["dir"] / "resnet18.pth", weights_only=True)["conv1.weight"]
+    from dynamo.encoders import load_encoder
+
+    rand = load_encoder("random").state_dict()["net.conv1.weight"]
+    assert (tuned - init).abs().max() < 1e-2 < (tuned - rand).abs().max()
 
     capsys.readouterr()
     rc = main(["eval-offline", "--policy", str(w["policy"]), "--data", str(w["data"]), "--holdout", "2",

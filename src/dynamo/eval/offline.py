@@ -10,7 +10,8 @@ predicted actions â_t next to the recorded a_t, t = 0..T_e-1. Per episode and a
 
 and the report's ``mean`` is the average over held-out episodes (each episode counts once, whatever its length).
 The ``baseline`` row scores the constant prediction ā = the mean action of the policy's training data, so a number
-means something: ``ratio`` = MSE / baseline MSE (< 1: better than knowing only the average action).
+means something: ``ratio`` = MSE / baseline MSE (< 1: better than knowing only the average action; also per
+dimension, ``ratio_per_dim``, which compares dimensions of different units on one scale).
 
 By default the policy runs as deployed, executing ``action_horizon`` actions of each predicted chunk open-loop;
 ``replan=True`` queries it at every step instead (action_horizon 1), which isolates the prediction of a_t itself.
@@ -212,6 +213,7 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
         "baseline": {"kind": "constant training mean action", "source": mean_src, "action": mean_a.tolist(),
                      "mse": float(b_dim.mean()), "mse_per_dim": b_dim.tolist()},
         "ratio": _ratio(m_dim.mean(), b_dim.mean()),
+        "ratio_per_dim": [_ratio(a, b) for a, b in zip(m_dim, b_dim)],
         "train_overlap": overlap,
         "held_out": None if overlap is None else not overlap,
         "image_size": {"data": list(store.image_shape), "policy": list(getattr(policy, "image_hw", None) or store.image_shape)},
