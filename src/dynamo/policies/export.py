@@ -237,13 +237,24 @@ class ExportedRunner:
         return np.asarray(out, np.float32)
 
     def act(self, images=None, state=None) -> np.ndarray:
+        """One observation -> one action (da,): TorchScript encodes each frame once and keeps features; ONNX (one
+        graph) keeps the raw observations and encodes the history at each query."""
         o = self._observation(images, state)
+        fast = self.format == "torchscript" and "images" in self.inputs
+        if fast:
+            with torch.no_grad():
+                o = self.module.encode(*[torch.from_numpy(np.ascontiguousarray(x))[None] for x in o])[0]   # (D,)
         if not self._hist:
             self._hist.extend([o] * self.obs_horizon)
         else:
             self._hist.append(o)
         if not self._queue:
-            self._queue.extend(self.chunk(list(self._hist))[: self.action_horizon])
+            if fast:
+                with torch.no_grad():
+                    chunk = self.module.predict(torch.stack(list(self._hist))).numpy()
+            else:
+                chunk = self.chunk(list(self._hist))
+            self._queue.extend(chunk[: self.action_horizon])
         return np.asarray(self._queue.popleft(), dtype=np.float32)
 
 
