@@ -31,10 +31,10 @@ TINY = {
 }
 
 
-def _run(out, **kw):
+def _run(out, say=lambda *_: None, **kw):
     return reproduce(1, envs=["toy"], seeds=1, out=out, methods=["random", "imagenet", "r3m", "dynamo"],
                      weights={"r3m": str(out / "no-such-file.pt")}, budget_overrides=TINY, progress=False,
-                     say=lambda *_: None, **kw)
+                     say=say, **kw)
 
 
 def _stage_log(out):
@@ -44,8 +44,13 @@ def _stage_log(out):
 def test_tiny_report_cache_and_resume(tmp_path):
     out = tmp_path / "report"
     t0 = time.time()
-    res = _run(out)
+    lines = []
+    res = _run(out, say=lines.append)
     assert res["failed"] == 0
+    # the progress line: which stage of how many, and the time left (from the stages finished so far)
+    assert lines[0].endswith("stage 1/8: collect 6 toy demos at 32 px | ~0 s left (+8 stage(s) not timed yet)")
+    assert "pretrain toy/dynamo seed 0 (4 steps x 2 x 5 x 1 = 40 encoder images)" in "\n".join(lines)
+    assert "not timed" not in lines[-1] and "left" in lines[-1]
     for name in ("table.md", "table.csv", "plot.png", "neighbours.png", "results.json", "budgets.json"):
         assert (out / name).is_file(), name
     for png in ("plot.png", "neighbours.png"):
@@ -120,6 +125,18 @@ def test_budget_overrides_and_tables():
     assert R.TABLES[5].paper["no_stopgrad"]["blockpush"] == 5 and R.TABLES[5].relative_to == "dynamo"
     for t in R.TABLES.values():
         assert all(r in R.REPS for r in t.rows)
+
+
+def test_time_left_scales_with_stage_size(tmp_path):
+    from dynamo.cli.reproduce import Runner, Stage
+
+    (tmp_path / "stages.jsonl").write_text(json.dumps(
+        {"kind": "pretrain", "group": "dynamo", "units": 100, "seconds": 10.0, "status": "ran"}) + "\n")
+    r = Runner(tmp_path, timings_from=[])
+    big = Stage("pretrain", "x", tmp_path / "a", lambda: None, "dynamo", units=1000)
+    other = Stage("pretrain", "y", tmp_path / "b", lambda: None, "byol", units=50)     # same kind, other method
+    new = Stage("eval", "z", tmp_path / "c", lambda: None, "toy", units=10)             # no timing of its kind
+    assert r.estimate([big, other, new]) == (pytest.approx(105.0), 1)
 
 
 def test_relative_summary():

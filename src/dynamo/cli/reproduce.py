@@ -54,6 +54,8 @@ def add_parser(sub):
                         "--set image_size.pusht=96 --set policy_overrides.mlp.steps=500")
     p.add_argument("--dry-run", action="store_true",
                    help="list the stages (finished or to run) and the time-left estimate from REPORT/stages.jsonl; run nothing")
+    p.add_argument("--timings-from", action="append", default=[], metavar="REPORT",
+                   help="also estimate from another report's stage timings (REPORT or REPORT/stages.jsonl)")
     p.add_argument("--device", default=None)
     p.add_argument("--no-progress", action="store_true", help="no per-step progress bars (the stage lines remain)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON line")
@@ -78,7 +80,7 @@ def run(args) -> int:
     result = reproduce(args.table, scale=args.scale, envs=_csv(args.envs), seeds=args.seeds, out=args.out,
                        policies=_csv(args.policy), methods=_csv(args.methods), proprio=args.proprio, weights=weights,
                        budget_overrides=overrides, share_pretraining=args.share_pretraining, device=args.device,
-                       progress=not args.no_progress, dry_run=args.dry_run)
+                       progress=not args.no_progress, dry_run=args.dry_run, timings_from=args.timings_from)
     print(result["table_text"])
     if args.json:
         print_json({k: v for k, v in result.items() if k not in ("table_text",)})
@@ -94,6 +96,7 @@ class Stage:
     fn: Callable[[], None]
     group: str = ""                  # the method: stages of one kind and group take about as long
     deps: list = field(default_factory=list)
+    units: float | None = None       # its size (images, episodes, steps): estimates scale seconds per unit
     error: str | None = None
     ran: bool = False
 
@@ -120,41 +123,63 @@ def _fmt_time(s: float) -> str:
 class Runner:
     """Runs stages in order, skipping finished ones; logs each to stages.jsonl; estimates the time left."""
 
-    def __init__(self, out: Path, say=print):
+    def __init__(self, out: Path, say=print, timings_from=()):
         self.out, self.say = out, say
         self.log_path = out / "stages.jsonl"
-        self.history = []
-        if self.log_path.is_file():
-            for line in self.log_path.read_text().splitlines():
+        self.history = self._read(self.log_path)
+        self.borrowed = [h for p in timings_from for h in self._read(Path(p) / "stages.jsonl" if Path(p).is_dir() else Path(p))]
+        self.stages: dict[str, Stage] = {}
+
+    @staticmethod
+    def _read(path: Path) -> list:
+        out = []
+        if path.is_file():
+            for line in path.read_text().splitlines():
                 try:
-                    self.history.append(json.loads(line))
+                    out.append(json.loads(line))
                 except json.JSONDecodeError:
                     pass  # a line cut by a kill
-        self.stages: dict[str, Stage] = {}
+        return out
 
     def add(self, stage: Stage) -> Stage:
         return self.stages.setdefault(str(stage.done), stage)     # cells share their pretraining / probe stages
 
     def _record(self, st: Stage, seconds: float, status: str):
         rec = {"kind": st.kind, "group": st.group, "name": st.name, "output": str(st.done.relative_to(self.out)),
-               "status": status, "seconds": round(seconds, 2), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
+               "units": st.units, "status": status, "seconds": round(seconds, 2), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
         self.history.append(rec)
         with open(self.log_path, "a") as f:
             f.write(json.dumps(rec) + "\n")
 
     def estimate(self, pending: list[Stage]) -> tuple[float, int]:
-        """(seconds for the pending stages whose kind has a timing, number of pending stages without one)."""
+        """(seconds for the pending stages whose kind has a timing, number of pending stages without one).
+
+        A stage's time is the median seconds per unit of the finished stages of its kind and method (else of its
+        kind) times its units, or their median seconds when units are unknown. This run's own timings first, then
+        those borrowed with --timings-from.
+        """
         import numpy as np
 
-        runs = [h for h in self.history if h["status"] == "ran"]
+        def rate(st, runs):
+            for same in ([h for h in runs if h["kind"] == st.kind and h.get("group") == st.group],
+                         [h for h in runs if h["kind"] == st.kind]):
+                per = [h["seconds"] / h["units"] for h in same if h.get("units")]
+                if st.units and per:
+                    return float(np.median(per)) * st.units
+                if same and not st.units:
+                    return float(np.median([h["seconds"] for h in same]))
+            return None
+
+        own = [h for h in self.history if h["status"] == "ran"]
+        borrowed = [h for h in self.borrowed if h["status"] == "ran"]
         total, unknown = 0.0, 0
         for st in pending:
-            same = [h["seconds"] for h in runs if h["kind"] == st.kind and h["group"] == st.group]
-            same = same or [h["seconds"] for h in runs if h["kind"] == st.kind]
-            if same:
-                total += float(np.median(same))
-            else:
+            t = rate(st, own)
+            t = rate(st, borrowed) if t is None else t
+            if t is None:
                 unknown += 1
+            else:
+                total += t
         return total, unknown
 
     def plan_summary(self) -> dict:
@@ -223,7 +248,7 @@ class Cell:
 def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="report", policies=None, methods=None,
               proprio: bool = False, weights: dict | None = None, budget_overrides: dict | None = None,
               share_pretraining: bool = False, device: str | None = None, progress: bool = True, say=print,
-              dry_run: bool = False) -> dict:
+              dry_run: bool = False, timings_from=()) -> dict:
     """Run (or continue) one table; returns a summary dict (records, paths, failed count, table text)."""
     from dynamo import reproduce as R
     from dynamo.envs.base import get_spec
@@ -258,7 +283,7 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
     write_json(out / "settings.json", {"table": tab.number, "scale": scale, "envs": envs, "seeds": seeds, "rows": rows,
                                        "policies": pols, "proprio": proprio, "share_pretraining": share_pretraining,
                                        "weights": weights, "budget": b})
-    runner = Runner(out, say)
+    runner = Runner(out, say, timings_from)
     cells: list[Cell] = []
     budgets: dict = {}
     hashes: dict = {}
@@ -275,8 +300,10 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
         spec_env = get_spec(env)
         size, n_eps = int(R.per_env(b, "image_size", env)), int(R.per_env(b, "episodes", env))
         data = out / "data" / f"{env}{size}px-{n_eps}ep"
+        px = (size / 64) ** 2                       # per-image cost relative to 64 px, for the estimates
         collect_st = runner.add(Stage("collect", f"collect {n_eps} {env} demos at {size} px", data,
-                                      functools.partial(_collect, env, n_eps, size, data, progress), env))
+                                      functools.partial(_collect, env, n_eps, size, data, progress), env,
+                                      units=n_eps))
         n_views = spec_env.n_views
         for seed in range(int(seeds)):
             pseed = 0 if share_pretraining else seed
@@ -317,15 +344,18 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                         deps = [runner.add(Stage("pretrain", f"pretrain {env}/{row} seed {pseed} ({what})",
                                                  run_dir / "encoder.safetensors",
                                                  functools.partial(_pretrain, cfg, data, run_dir, device, progress),
-                                                 rep.method, [collect_st]))]
+                                                 rep.method, [collect_st],
+                                                 units=split["images"] * px if "images" in split else None))]
                     ppath = out / "probes" / data.name / f"{key}.json"
                     cell.probe = runner.add(Stage("probe", f"probe {env}/{row} seed {pseed}", ppath,
-                                                  functools.partial(_probe, cell.spec, data, device, ppath), "", deps))
+                                                  functools.partial(_probe, cell.spec, data, device, ppath), "", deps,
+                                                  units=n_eps * px))
                     po = R.policy_overrides(b, pol, env, seed, proprio)
                     pdir = out / "policies" / data.name / f"{key}-{pol}-s{seed}-{_short_hash([po, R.POLICY_PRESET[env]])}"
                     pst = runner.add(Stage("policy", f"{pol} policy on {env}/{row} seed {seed}", pdir / "policy.json",
                                            functools.partial(_policy, data, cell.spec, pol, pdir, R.POLICY_PRESET[env],
-                                                             po, device, progress), pol, deps))
+                                                             po, device, progress), pol, deps,
+                                           units=po.get("steps")))
                     episodes, workers = int(R.per_env(b, "eval_episodes", env)), int(b["eval_workers"])
                     max_steps = b.get("eval_max_steps")
                     edev = device if b.get("eval_device", "cpu") == "auto" else b.get("eval_device", "cpu")
@@ -333,7 +363,7 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                     cell.eval = runner.add(Stage("eval", f"eval {env}/{row}/{pol} seed {seed} ({episodes} episodes)",
                                                  epath, functools.partial(_eval, env, pdir, episodes, seed, workers,
                                                                           size, max_steps, edev, epath, progress),
-                                                 env, [pst]))
+                                                 env, [pst], units=episodes * int(max_steps or spec_env.max_steps)))
     write_json(out / "budgets.json", budgets)
     if dry_run:
         return runner.plan_summary()
