@@ -59,6 +59,11 @@ def test_writer_is_atomic_and_resumable(tmp_path):
         EpisodeWriter(tmp_path / "other", attrs={"seed": 2}, resume=True)
     with pytest.raises(DynamoError, match="already exists"):
         EpisodeWriter(tmp_path / "out")
+    EpisodeWriter(tmp_path / "early", attrs={"seed": 1})        # killed before its first episode
+    w = EpisodeWriter(tmp_path / "early", attrs={"seed": 1}, resume=True)
+    assert w.n_episodes == 0
+    w.add_episode(**eps[0])
+    assert w.commit().n_episodes == 1
 
 
 def test_bad_inputs(tmp_path):

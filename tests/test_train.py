@@ -138,3 +138,21 @@ def test_ddp_two_processes_match_one(toy_store, tmp_path):
     a, b = _weights(tmp_path / "one"), _weights(tmp_path / "two")
     for k in a:
         assert torch.allclose(a[k], b[k], atol=1e-5, rtol=1e-4), k
+
+
+def test_collapse_guard_warns_when_directions_collapse(toy_store, tmp_path):
+    logs = []
+    t = Trainer(cfg(steps=3), toy_store.path, tmp_path / "run", progress=False, log=logs.append)
+    real_forward = t.objective.forward
+
+    def collapsed(batch):  # the real loss, reported with the statistics of a collapsed embedding
+        out = real_forward(batch)
+        out["embed_dir_std"] = torch.tensor(0.01)
+        return out
+    t.objective.forward = collapsed
+    t.model = t.objective
+    t.fit()
+    assert any("representation collapse?" in m and "0.010" in m for m in logs)
+    logs.clear()
+    Trainer(cfg(steps=2), toy_store.path, tmp_path / "ok", progress=False, log=logs.append).fit()
+    assert not any("collapse" in m for m in logs)

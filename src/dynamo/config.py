@@ -63,6 +63,7 @@ class PretrainConfig:
     log_every: int = 10
     num_workers: int = 0              # loader processes
     collapse_std: float = 1e-3        # warn when mean per-dim embedding std falls below this
+    collapse_dir_std: float = 0.05    # ... or when the spread of embedding directions (embed_dir_std) does
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -279,11 +279,14 @@ class Trainer:
                 if tb is not None:
                     for k, v in scalars.items():
                         tb.add_scalar(f"train/{k}", v, self.step)
-                std = scalars.get("embed_std")
-                if std is not None and std < cfg.collapse_std and not warned:
+                std, dstd = scalars.get("embed_std"), scalars.get("embed_dir_std")
+                collapsed = (std is not None and std < cfg.collapse_std) or (dstd is not None and dstd < cfg.collapse_dir_std)
+                if collapsed and not warned:
                     warned = True
-                    self.log(f"WARNING: representation collapse? mean per-dimension embedding std {std:.2e} "
-                             f"< {cfg.collapse_std:g} at step {self.step}")
+                    self.log(f"WARNING: representation collapse? at step {self.step} the mean per-dimension embedding "
+                             f"std is {std:.2e} (warn < {cfg.collapse_std:g}) and the spread of embedding directions "
+                             f"is {dstd if dstd is not None else float('nan'):.3f} (warn < {cfg.collapse_dir_std:g}); "
+                             "check the target (stop-gradient / EMA) and the learning rate")
                 if bar is not None:
                     bar.set_postfix(loss=f"{scalars['loss']:.4f}", std=f"{std:.3f}" if std is not None else "-",
                                     fps=f"{fps:.0f}")

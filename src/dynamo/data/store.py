@@ -183,7 +183,8 @@ class EpisodeWriter:
             want = json.loads(json.dumps(self.attrs))
             if old != want:
                 raise DynamoError(f"{self.tmp}: holds a partial dataset made with other settings ({old} != {want}); remove it or change --out")
-            self.view_names = list(self.root.attrs["views"])
+            views = self.root.attrs.get("views")          # absent until the first episode is written
+            self.view_names = list(views) if views else (None if view_names is None else list(view_names))
             self.ends = [int(x) for x in self.root["meta"]["episode_ends"][:]]
             n = self.ends[-1] if self.ends else 0
             for k in self.root["data"].array_keys():

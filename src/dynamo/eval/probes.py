@@ -141,4 +141,6 @@ def probe(encoder_spec: str, data, k: int = 20, val_fraction: float = 0.1, seed:
     out = probe_embeddings(emb, store, k=k, val_fraction=val_fraction, seed=seed)
     out["encoder"] = encoder_spec
     out["embed_std"] = float(emb.std(0).mean())
+    unit = emb / np.maximum(np.linalg.norm(emb, axis=1, keepdims=True), 1e-12)
+    out["embed_dir_std"] = float(unit.std(0).mean() * np.sqrt(emb.shape[1]))   # see dynamo.ssl.base.direction_std
     return out

@@ -45,6 +45,15 @@ class Objective(nn.Module):
 
 
 def embedding_std(s: torch.Tensor) -> torch.Tensor:
-    """Mean over dimensions of the per-dimension std of a batch of embeddings (N, D): the collapse signal."""
+    """Mean over dimensions of the per-dimension std of a batch of embeddings (N, D)."""
     s = s.detach().float().reshape(-1, s.shape[-1])
     return s.std(dim=0).mean()
+
+
+def direction_std(s: torch.Tensor) -> torch.Tensor:
+    """Spread of embedding *directions*, the collapse signal for cosine losses: the per-dimension std of the
+    L2-normalised embeddings times sqrt(D). About 1 for directions spread evenly over D dims, 0 when every
+    embedding points the same way (a scale-free "embedding std")."""
+    s = s.detach().float().reshape(-1, s.shape[-1])
+    n = torch.nn.functional.normalize(s, dim=-1)
+    return n.std(dim=0).mean() * s.shape[-1] ** 0.5

@@ -25,7 +25,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from dynamo.encoders.resnet import build_encoder
-from dynamo.ssl.base import Objective, embedding_std
+from dynamo.ssl.base import Objective, direction_std, embedding_std
 from dynamo.ssl.ema import ema_update, make_target, moco_beta
 from dynamo.ssl.transformer import CausalTransformer, TransformerConfig
 
@@ -107,7 +107,7 @@ class DynaMo(Objective):
         # L_cov over the minibatch of encoder outputs, one view at a time
         l_cov = torch.stack([covariance_loss(s[:, :, v].reshape(B * h, d), self.cfg.cov_norm) for v in range(V)]).mean()
         loss = l_dyn + self.cfg.cov_coef * l_cov
-        return {"loss": loss, "dyn": l_dyn.detach(), "cov": l_cov.detach(), "embed_std": embedding_std(s),
+        return {"loss": loss, "dyn": l_dyn.detach(), "cov": l_cov.detach(), "embed_std": embedding_std(s), "embed_dir_std": direction_std(s),
                 "z_std": embedding_std(z)}
 
     def on_step(self, step: int, total_steps: int) -> None:
