@@ -7,7 +7,9 @@ chunk execution most steps only pop the queue.
 
 Rows, each the median (and 90th percentile) over ``--n`` calls after warm-up:
 
-    encoder      the bare encoder forward on (V, 3, 224, 224), the same precision as act() uses
+    encoder      the bare encoder forward on (V, 3, 224, 224), the same precision and memory layout as act() uses
+                 (images arrive HWC, so the permuted batch has channels-last strides: oneDNN's fast path)
+    encoder nchw the same forward on a contiguous NCHW batch (for reference: often slower on the CPU)
     act          DeployedPolicy.act(images) with images already at 224 px
     act+resize   act() on 480x640 camera frames (PIL resize to 224, as the importer resized the training data)
     torchscript  the exported file (dynamo export) driven by load_exported(...).act(images)
@@ -88,21 +90,22 @@ def main(argv=None) -> None:
         pol = make_policy(V, args.keys, 23, args.size)
         imgs = rng.integers(0, 256, (V, args.size, args.size, 3), dtype=np.uint8)
         cams = {f"cam{v}": rng.integers(0, 256, (480, 640, 3), dtype=np.uint8) for v in range(V)}
-        x = torch.from_numpy(imgs).permute(0, 3, 1, 2).contiguous()
+        x = torch.from_numpy(imgs).permute(0, 3, 1, 2)          # (V, 3, H, W) with HWC strides, as act() feeds it
+        x_nchw = x.contiguous()
 
         @torch.no_grad()
-        def encoder():
+        def encoder(inp):
             with autocast("cpu"):
-                pol.encoder(x)
+                pol.encoder(inp)
 
-        rows = {"encoder": timeit(encoder, args.n)}
+        rows = {"encoder": timeit(lambda: encoder(x), args.n), "encoder nchw": timeit(lambda: encoder(x_nchw), args.n)}
         rows["act"] = timeit(lambda: pol.act(imgs), args.n)
         rows["act+resize"] = timeit(lambda: pol.act(cams), args.n)
         if not args.no_export:
             rows["torchscript"] = _torchscript_row(pol, imgs, args.n)
         base = rows["encoder"][0]
         for name, (med, p90) in rows.items():
-            ok = "" if name == "encoder" else ("yes" if med < 50 else "no")
+            ok = "" if name.startswith("encoder") else ("yes" if med < 50 else "no")
             print(f"{V:>5} {name:>12} {med:>10.1f} {p90:>8.1f} {med / base:>10.2f} {ok:>8}")
 
 
