@@ -139,3 +139,20 @@ def test_act_on_named_cameras_in_store_order(tmp_path, encoder_run):
         pol.act({"front": front})
     with pytest.raises(DynamoError, match="2"):
         pol.act(front)
+
+
+def test_offline_eval_matches_cameras_by_name(tmp_path, encoder_run, fp32):
+    """A policy on the front camera alone, evaluated on demos recorded with [wrist, front]: frames are picked by
+    camera name, so 1-NN on its own training demos replays their actions exactly."""
+    from dynamo.data.store import write_store
+    from dynamo.envs.toy import expert_episode
+    from dynamo.eval.offline import evaluate_offline
+
+    demos = [expert_episode(s, 32) for s in range(3)]
+    one = write_store(tmp_path / "front", ({"frames": e["frames"], "action": e["action"]} for e in demos),
+                      attrs={"cameras": ["front"]})
+    two = write_store(tmp_path / "both", ({"frames": np.concatenate([e["frames"][:, :, ::-1], e["frames"]], 1),
+                                           "action": e["action"]} for e in demos), attrs={"cameras": ["wrist", "front"]})
+    pol = _train(one, encoder_run, tmp_path / "knn", "knn", k=1)
+    r = evaluate_offline(pol, two.path, episodes=[0, 2])
+    assert r["mean"]["mse"] < 1e-10 < r["baseline"]["mse"]

@@ -113,9 +113,16 @@ def split_store(data, out, held_out: list[int], overwrite: bool = False):
 
 # ---- replay ---------------------------------------------------------------------------------------------------
 def replay_episode(policy, store, e: int, replan: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Episode ``e`` of ``store`` through ``policy`` (reset first): (predicted (T, da), recorded (T, da))."""
+    """Episode ``e`` of ``store`` through ``policy`` (reset first): (predicted (T, da), recorded (T, da)).
+
+    Cameras are matched by name when the policy was trained on a subset of the store's cameras (or another order).
+    """
     ep = store.episode(e)
     frames, state, true = ep["frames"], ep.get("state"), ep["action"]      # (T, V, H, W, 3), (T, ds), (T, da)
+    names = store.attrs.get("cameras") or list(store.views)
+    want = getattr(policy, "cameras", None)
+    by_name = bool(want) and list(want) != list(names) and set(want) <= set(names)   # e.g. a 1-camera policy, 2-camera store
+    obs = (lambda t: dict(zip(names, frames[t]))) if by_name else (lambda t: frames[t])
     saved = policy.action_horizon
     if replan:
         policy.action_horizon = 1
@@ -123,7 +130,7 @@ def replay_episode(policy, store, e: int, replan: bool = False) -> tuple[np.ndar
         policy.reset()
         if getattr(policy.model.config, "goal_conditioned", False):
             policy.set_goal({"pixels": frames[-1], "state": None if state is None else state[-1]})
-        pred = np.stack([policy.act(frames[t], None if state is None else state[t]) for t in range(len(frames))])
+        pred = np.stack([policy.act(obs(t), None if state is None else state[t]) for t in range(len(frames))])
     finally:
         policy.action_horizon = saved
     return pred.astype(np.float32), np.asarray(true, np.float32)
