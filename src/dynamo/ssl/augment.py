@@ -161,7 +161,7 @@ def _on(x: torch.Tensor, mask: torch.Tensor, fn) -> torch.Tensor:
     if idx.numel() == x.shape[0]:
         return fn(x, idx)
     out = x.clone()
-    out[idx] = fn(x[idx], idx)
+    out[idx] = fn(x[idx], idx).to(out.dtype)   # ops under bf16 autocast (blur's conv) return bf16
     return out
 
 
