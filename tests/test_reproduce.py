@@ -82,6 +82,7 @@ def test_tiny_report_cache_and_resume(tmp_path):
     assert len(second) == len(first) and all(s["status"] == "cached" for s in second)
     assert {s["output"]: (out / s["output"]).stat().st_mtime_ns for s in first} == outputs
     assert res2["records"] == res["records"]
+    assert (res2["stages_ran"], res2["stages_cached"]) == (0, len(first))
 
     # an interrupted pretraining run (encoder not yet written) resumes from its checkpoint: no step is retrained
     run_dir = next((out / "runs" / "toy32px-6ep").iterdir())

@@ -129,6 +129,7 @@ class Runner:
         self.history = self._read(self.log_path)
         self.borrowed = [h for p in timings_from for h in self._read(Path(p) / "stages.jsonl" if Path(p).is_dir() else Path(p))]
         self.stages: dict[str, Stage] = {}
+        self.counts = {"ran": 0, "cached": 0, "failed": 0}
 
     @staticmethod
     def _read(path: Path) -> list:
@@ -148,6 +149,7 @@ class Runner:
         rec = {"kind": st.kind, "group": st.group, "name": st.name, "output": str(st.done.relative_to(self.out)),
                "units": st.units, "status": status, "seconds": round(seconds, 2), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
         self.history.append(rec)
+        self.counts[status] = self.counts.get(status, 0) + 1
         with open(self.log_path, "a") as f:
             f.write(json.dumps(rec) + "\n")
 
@@ -376,8 +378,7 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
     result = _write_outputs(out, tab, scale, cells, envs, b, budgets, proprio, device)
     if interrupted:
         raise KeyboardInterrupt
-    stats = {s: sum(1 for h in runner.history[-len(runner.stages):] if h["status"] == s) for s in ("ran", "cached", "failed")}
-    result.update(stages=len(runner.stages), **{f"stages_{k}": v for k, v in stats.items()})
+    result.update(stages=len(runner.stages), **{f"stages_{k}": v for k, v in runner.counts.items()})
     return result
 
 

@@ -1,5 +1,5 @@
 """A reproduced table as files: ``table.md`` (ours beside the paper's), ``table.csv`` (one line per cell) and a bar
-plot (``plot.png``: our mean +- std over seeds as bars, the paper's number as a black marker).
+plot (``plot.png``: our mean +- std over seeds as bars, the paper's number as a hollow diamond).
 
 A *cell record* (what :func:`write_report` takes) is a dict::
 
@@ -162,16 +162,17 @@ def write_plot(path, title: str, records: list[dict], relative_to: str | None = 
             m, s = (r["relative_mean"], r["relative_std"]) if rel else (r["mean"], r["std"])
             x = i * width
             if m is not None:
-                ax.bar(x, m, width * 0.9, yerr=s or 0.0, capsize=2, color=f"C{i % 10}", label=labels[row])
+                ax.bar(x, m, width * 0.9, yerr=s or 0.0, capsize=2, color=f"C{i % 10}", ecolor="0.4",
+                       label=labels[row])
             else:
                 ax.text(x, 0, "×", ha="center", va="bottom", fontsize=8, color="grey")
             if r.get("paper") is not None:
-                ax.plot(x, r["paper"], "k_", markersize=12, markeredgewidth=2)
+                ax.plot(x, r["paper"], marker="D", color="k", markerfacecolor="none", markersize=6, linestyle="none")
         ax.set_xticks([i * width for i in range(len(rows))])
         ax.set_xticklabels([labels[r] for r in rows], rotation=60, ha="right", fontsize=7)
         metric = next((r.get("metric") for r in records if r["column"] == c), "")
         ax.set_title(f"{c}" + (f" ({metric})" if metric else ""), fontsize=9)
-        ax.set_ylabel("% of full DynaMo" if rel else "ours (bars) vs paper (—)", fontsize=8)
+        ax.set_ylabel("% of full DynaMo" if rel else "ours (bars, ± std) vs paper (◇)", fontsize=8)
         ax.set_ylim(bottom=0.0)
     import textwrap
 
