@@ -405,13 +405,10 @@ def _embeddings(spec, data, device):
 
 
 def _probe(spec, data, device, path):
-    from dynamo.eval.probes import probe_embeddings
+    from dynamo.eval.probes import probe
     from dynamo.utils import write_json
 
-    store, emb = _embeddings(spec, data, device)
-    r = probe_embeddings(emb, store)
-    r.update(encoder=spec, embed_std=float(emb.std(0).mean()))
-    write_json(path, r)
+    write_json(path, probe(spec, data, device=device))      # embeddings cached beside the store, shared with policies
 
 
 def _policy(data, spec, policy, pdir, preset, overrides, device, progress):
