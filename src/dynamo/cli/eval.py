@@ -89,7 +89,8 @@ def run(args) -> int:
     videos = [e["video"] for e in result["episodes"] if "video" in e]
     if videos:
         s["videos"] = videos
-    keys = [k for k in ("final_coverage_mean", "max_coverage_mean", "success_rate") if k in s]
+    keys = [k for k in ("final_coverage_mean", "max_coverage_mean", "blocks_in_target_mean", "p1", "p2",
+                        "final_distance_mean", "success_rate") if k in s]
     print(f"{args.env} / {name}: " + ", ".join(f"{k} {s[k]:.3f}" for k in keys)
           + f" over {s['episodes']} episodes ({s['env_steps_per_s']:.0f} env steps/s)")
     if args.json:

@@ -80,7 +80,7 @@ def run(args) -> int:
     print("\n" + summary["table"])
 
     if not args.no_policy:
-        summary["policy"] = _policy_stage(out, data, run_dir)
+        summary["policy"] = _policy_stage(out, data, run_dir, args.image_size)
     summary["minutes"] = round((time.time() - t0) / 60, 1)
     write_json(out / "report.json", {k: v for k, v in summary.items() if k != "table"})
     (out / "report.md").write_text(summary["table"] + "\n")
@@ -132,12 +132,34 @@ def _summary(results: dict) -> dict:
     return {"probes": out, "table": "\n".join(rows)}
 
 
-def _policy_stage(out: Path, data: Path, run_dir: Path) -> dict | None:
-    """Train a kNN policy on DynaMo's embeddings and roll it out in the toy world (skipped if policies are missing)."""
-    try:
-        from dynamo.eval.rollout import evaluate  # noqa: F401
-        from dynamo.policies import train_policy_cli  # noqa: F401
-    except ImportError:
-        _say("4/4 policies not available in this install: skipped")
-        return None
-    return None
+def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, episodes: int = 20) -> dict:
+    """kNN (VINN) policy on DynaMo's frozen embeddings and on a random-init encoder's, rolled out in the toy world."""
+    import functools
+
+    from dynamo import load_policy
+    from dynamo.cli import main as cli
+    from dynamo.eval.rollout import evaluate
+    from dynamo.utils import write_json
+
+    results = {}
+    for name, spec in (("dynamo", str(run_dir)), ("random", "random")):
+        pol = out / "policies" / f"knn-{name}"
+        if not (pol / "policy.json").exists():
+            _say(f"4/4 fitting a kNN policy on {name} embeddings")
+            code = cli(["train-policy", "--encoder", spec, "--data", str(data), "--policy", "knn", "--out", str(pol),
+                        "--no-progress"])
+            if code:
+                raise SystemExit(code)
+        path = out / f"rollouts_{name}.json"
+        if path.exists():
+            results[name] = json.loads(path.read_text())
+            continue
+        _say(f"4/4 rolling out the {name} kNN policy for {episodes} toy-world episodes"
+             + (f" (videos: {out / 'videos'})" if name == "dynamo" else ""))
+        res = evaluate("toy", functools.partial(load_policy, str(pol)), episodes, seed=0, workers=1, image_size=image_size,
+                       video_dir=str(out / "videos") if name == "dynamo" else None, n_videos=2)
+        results[name] = res["summary"]
+        write_json(path, res["summary"])
+    for name, r in results.items():
+        _say(f"    {name}: success {r['success_rate']:.2f}, final block-target distance {r['final_distance_mean']:.3f}")
+    return results
