@@ -2,8 +2,8 @@
 
 The tiny run is Table 1 on a 6-episode toy store at 32 px: Random and DynaMo (4 pretraining steps of a small CNN),
 an MLP policy of 20 steps, 2 evaluation episodes of 20 steps; ImageNet (no file given) and R3M (a path that does
-not exist) must come out as "weights missing" rows. A second run must skip every stage, and a pretraining run
-whose encoder file is gone must resume from its checkpoint without retraining a step.
+not exist) must come out as "weights missing" rows. A second run must skip every stage (stage log and file times),
+and a pretraining run killed right after a checkpoint must resume from that step when the command is run again.
 """
 
 from __future__ import annotations
@@ -84,16 +84,36 @@ def test_tiny_report_cache_and_resume(tmp_path):
     assert res2["records"] == res["records"]
     assert (res2["stages_ran"], res2["stages_cached"]) == (0, len(first))
 
-    # an interrupted pretraining run (encoder not yet written) resumes from its checkpoint: no step is retrained
-    run_dir = next((out / "runs" / "toy32px-6ep").iterdir())
-    n_logged = len((run_dir / "log.jsonl").read_text().splitlines())
-    (run_dir / "encoder.safetensors").unlink()
-    _run(out)
-    third = _stage_log(out)[2 * len(first):]
-    assert [s["kind"] for s in third if s["status"] == "ran"] == ["pretrain"]
-    assert (run_dir / "encoder.safetensors").is_file()
-    assert len((run_dir / "log.jsonl").read_text().splitlines()) == n_logged
+    assert not (next((out / "runs" / "toy32px-6ep").iterdir()) / "ckpt").exists()   # dropped once finished
     assert time.time() - t0 < 90
+
+
+def test_killed_pretraining_resumes_from_its_checkpoint(tmp_path, monkeypatch):
+    import dynamo.train as train
+
+    out = tmp_path / "report"
+    save, load = train.save_checkpoint, train.load_checkpoint
+
+    def killed_after_first_checkpoint(run, step, *a, **kw):
+        save(run, step, *a, **kw)
+        raise KeyboardInterrupt                       # as if the process were stopped right after step 2's checkpoint
+
+    monkeypatch.setattr(train, "save_checkpoint", killed_after_first_checkpoint)
+    with pytest.raises(KeyboardInterrupt):
+        reproduce(5, envs=["toy"], out=out, methods=["dynamo"], budget_overrides=TINY, progress=False, say=lambda *_: None)
+    assert (out / "table.md").is_file()               # the report of what finished is written on the way out
+    resumed = []
+    monkeypatch.setattr(train, "save_checkpoint", save)
+
+    def recording_load(*a):
+        state = load(*a)
+        resumed.append(state["step"])
+        return state
+
+    monkeypatch.setattr(train, "load_checkpoint", recording_load)
+    res = reproduce(5, envs=["toy"], out=out, methods=["dynamo"], budget_overrides=TINY, progress=False, say=lambda *_: None)
+    assert resumed == [2] and res["failed"] == 0
+    assert len(res["records"][0]["values"]) == 1
 
 
 def test_budgets_equal_images_seen():

@@ -159,6 +159,7 @@ MINI_BUDGETS: dict = {
     "pretrain_images": 18_000,     # encoder images seen per method = steps x batch x window x views
     "frames_per_step": 60,         # batch = frames_per_step // (window x views)  (DynaMo 12 x 5 -> 300 steps)
     "ckpt_every": 100,             # pretraining checkpoints (a killed run resumes from the last one)
+    "keep_checkpoints": False,     # drop RUN/ckpt once encoder.safetensors is written (~0.3-0.5 GB per run)
     "arch": "resnet18",            # the paper's ResNet18 for every method but MAE
     "mae_arch": "vit_tiny",        # MAE's ViT at CPU scale (ViT-B at paper scale)
     "pretrain_overrides": {},      # any PretrainConfig field for every method (e.g. {"lr": 3e-4})
@@ -182,6 +183,7 @@ PAPER_BUDGETS: dict = {
     "pretrain_images": None,       # None: epochs from the preset (DynaMo 40) and each method's DEFAULTS (200 / 400)
     "frames_per_step": None,
     "ckpt_every": 500,
+    "keep_checkpoints": True,
     "arch": "resnet18",
     "mae_arch": "vit_b16",
     "pretrain_overrides": {},

@@ -345,7 +345,8 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                                 if "steps" in split else f"{split['epochs']} epochs")
                         deps = [runner.add(Stage("pretrain", f"pretrain {env}/{row} seed {pseed} ({what})",
                                                  run_dir / "encoder.safetensors",
-                                                 functools.partial(_pretrain, cfg, data, run_dir, device, progress),
+                                                 functools.partial(_pretrain, cfg, data, run_dir, device, progress,
+                                                                   bool(b.get("keep_checkpoints", True))),
                                                  rep.method, [collect_st],
                                                  units=split["images"] * px if "images" in split else None))]
                     ppath = out / "probes" / data.name / f"{key}.json"
@@ -389,10 +390,14 @@ def _collect(env, episodes, size, data, progress):
     collect(env, episodes, image_size=size, seed=0, out=data, workers=1, progress=progress)
 
 
-def _pretrain(cfg, data, run_dir, device, progress):
+def _pretrain(cfg, data, run_dir, device, progress, keep_checkpoints=True):
+    import shutil
+
     from dynamo.train import pretrain
 
     pretrain(cfg, data, run_dir, resume=True, device=device, progress=progress, log=print)
+    if not keep_checkpoints and (run_dir / "encoder.safetensors").is_file():
+        shutil.rmtree(run_dir / "ckpt", ignore_errors=True)    # only a resume needs them; the stage is done
 
 
 def _embeddings(spec, data, device):
