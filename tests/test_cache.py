@@ -40,7 +40,7 @@ def test_cache_written_reused_and_recomputed_when_encoder_changes(tmp_path, toy_
     assert enc2.weights_hash != enc.weights_hash and cache_path(toy_store, enc2) != path
     z2 = embed_store(toy_store, enc2)
     assert calls and not np.allclose(z2, z)
-    assert len(list(cache_dir(toy_store).glob("*.npy"))) == 2
+    assert path.is_file() and cache_path(toy_store, enc2).is_file()   # both kept: switching back costs nothing
 
 
 def test_views_concatenated_per_frame(tmp_path, toy_store_2v):

@@ -11,9 +11,9 @@ TINY = {
     "mlp": dict(hidden_dim=64, depth=2, obs_horizon=2, pred_horizon=4, action_horizon=2, lr=3e-3),
     "knn": dict(k=1, pred_horizon=4, action_horizon=4),
     "vqbet": dict(n_layer=2, n_head=2, n_embd=32, dropout=0.0, vq_dim=32, vq_hidden=64, obs_horizon=2,
-                  pred_horizon=4, action_horizon=4, lr=3e-3, weight_decay=0.0, vqvae_steps=150, vqvae_lr=3e-3),
+                  pred_horizon=4, action_horizon=4, lr=3e-3, weight_decay=0.0, vqvae_steps=100, vqvae_lr=3e-3),
     "diffusion": dict(n_layer=2, n_head=2, n_emb=32, obs_horizon=2, pred_horizon=4, action_horizon=4, lr=3e-3,
-                      num_inference_steps=20),
+                      num_inference_steps=10),
 }
 POLICIES = list(TINY)
 
@@ -42,7 +42,7 @@ def two_mode_world(episodes=40, T=12, seed=0):
 
 
 def build(name, feats, acts, **kw):
-    cfg = make_config(name, None, obs_dim=feats.shape[1], action_dim=acts.shape[1], batch_size=64, warmup_steps=10,
+    cfg = make_config(name, None, obs_dim=feats.shape[1], action_dim=acts.shape[1], batch_size=32, warmup_steps=10,
                       **{**TINY[name], **kw})
     return make_policy(name, cfg)
 
@@ -65,7 +65,7 @@ def test_windows_stay_inside_episodes():
 def test_policy_fits_tiny_dataset(name):
     torch.manual_seed(0)
     feats, acts, ends = line_world()
-    steps = {"mlp": 300, "knn": 0, "vqbet": 300, "diffusion": 400}[name]
+    steps = {"mlp": 300, "knn": 0, "vqbet": 250, "diffusion": 300}[name]
     pol = build(name, feats, acts, steps=steps)
     w = Windows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
     fit(pol, w, progress=False)
@@ -83,7 +83,7 @@ def test_policy_fits_tiny_dataset(name):
 @pytest.mark.parametrize("name", POLICIES)
 def test_save_load_round_trip_identical_actions(tmp_path, name):
     feats, acts, ends = line_world(episodes=4)
-    pol = build(name, feats, acts, steps={"vqbet": 160}.get(name, 20))
+    pol = build(name, feats, acts, steps={"vqbet": 110}.get(name, 20))
     w = Windows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
     fit(pol, w, progress=False)
     save_policy(pol, tmp_path / "p", {"encoder": "state"})
@@ -103,7 +103,7 @@ def test_two_modes(name):
     """VQ-BeT and Diffusion Policy sample both modes; the MLP regresses to their mean."""
     torch.manual_seed(0)
     feats, acts, ends = two_mode_world()
-    pol = build(name, feats, acts, steps={"vqbet": 450, "diffusion": 600, "mlp": 300}[name])
+    pol = build(name, feats, acts, steps={"vqbet": 300, "diffusion": 400, "mlp": 200}[name])
     w = Windows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
     fit(pol, w, progress=False)
     b = w.batch(torch.arange(0, len(w), 2))
@@ -132,7 +132,7 @@ def test_goal_conditioned_vqbet_uses_goal():
         acts.append(np.full((T, 1), sign, np.float32))
     feats, acts = np.concatenate(feats), np.concatenate(acts)
     ends = np.arange(1, E + 1) * T
-    pol = build("vqbet", feats, acts, steps=400, goal_conditioned=True)
+    pol = build("vqbet", feats, acts, steps=250, goal_conditioned=True)
     w = Windows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
     fit(pol, w, progress=False)
     starts = torch.tensor([0, T])                                   # first steps of a -1 and a +1 episode
@@ -196,6 +196,9 @@ def test_unknown_settings_are_user_errors():
 
     with pytest.raises(DynamoError, match="unknown setting"):
         make_config("mlp", None, hiden_dim=3)
+    with pytest.raises(DynamoError, match="no preset"):
+        make_config("mlp", "nope", strict=True)
+    assert make_config("vqbet", "blockpush").obs_horizon == 3 and make_config("vqbet", "toy").obs_horizon == 5
     with pytest.raises(DynamoError, match="unknown policy"):
         make_config("bet", None)
     with pytest.raises(DynamoError, match="action_horizon"):

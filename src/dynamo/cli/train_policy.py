@@ -15,7 +15,10 @@ def add_parser(sub):
     p.add_argument("--data", required=True, help="episode store with actions")
     p.add_argument("--policy", required=True, choices=["vqbet", "diffusion", "mlp", "knn"])
     p.add_argument("--out", required=True, help="policy folder to write")
-    p.add_argument("--env", default=None, help="preset of Tables 11-13 (pusht, blockpush, kitchen, libero, pusht-state)")
+    p.add_argument("--env", default=None, help="environment the policy is for (pusht, blockpush, ...): recorded, and the default preset")
+    p.add_argument("--preset", default=None,
+                   help="hyperparameter row: pusht, blockpush, kitchen, libero (Tables 11-13), or pusht-state (CPU-sized "
+                        "runs on Push-T state); default: --env")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--epochs", type=int, default=None)
     g.add_argument("--steps", type=int, default=None)
@@ -59,7 +62,7 @@ def run(args) -> int:
             overrides[k] = v
     if args.goal:
         overrides["goal_conditioned"] = True
-    summary = train_policy(args.data, args.encoder, args.policy, args.out, env=env, overrides=overrides,
+    summary = train_policy(args.data, args.encoder, args.policy, args.out, env=env, preset=args.preset, overrides=overrides,
                            device=args.device or default_device(), progress=not args.no_progress)
     print(f"dynamo train-policy: wrote {args.out} ({args.policy} on {summary['encoder']}, "
           f"{summary['logs'].get('steps', 0)} steps in {summary['train_seconds']} s)")

@@ -16,8 +16,11 @@ from dynamo.policies.base import POLICIES, fit, load_model, make_config, make_po
 
 
 def train_policy(data, encoder: str, policy: str, out, env: str | None = None, overrides: dict | None = None,
-                 device: str = "cpu", progress: bool = True, tensorboard: bool = True) -> dict:
-    """Features of ``data`` under ``encoder`` -> train ``policy`` (env preset + overrides) -> write ``out``.
+                 device: str = "cpu", progress: bool = True, tensorboard: bool = True, preset: str | None = None) -> dict:
+    """Features of ``data`` under ``encoder`` -> train ``policy`` (preset + overrides) -> write ``out``.
+
+    ``preset`` names a row of the policy's PRESETS (Tables 11-13: pusht, blockpush, ...; default: ``env``);
+    ``env`` is recorded in policy.json for the rollout harness.
 
     ``out`` holds policy.safetensors, policy.json (config, encoder spec + hash, image size, env, training logs) and
     tb/ (TensorBoard). The folder is built beside ``out`` and renamed into place at the end (atomic).
@@ -40,7 +43,8 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
     feats, info = store_features(store, encoder, proprio_dims=proprio, device=device, progress=progress)
     t_feat = time.time() - t0
     actions = store.array("action")
-    cfg = make_config(policy, env, **overrides)
+    cfg = make_config(policy, preset or env, strict=preset is not None, **overrides)
+    preset = preset or env
     cfg.obs_dim, cfg.action_dim = int(feats.shape[1]), int(actions.shape[1])
     seed_everything(cfg.seed)
     model = make_policy(policy, cfg)
@@ -51,10 +55,10 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
         t1 = time.time()
         logs = fit(model, windows, log_dir=(tmp / "tb") if tensorboard else None, progress=progress)
         summary = {
-            **info, "env": env, "data": str(Path(data).resolve()), "n_episodes": store.n_episodes,
+            **info, "env": env, "preset": preset, "data": str(Path(data).resolve()), "n_episodes": store.n_episodes,
             "n_steps": store.n_steps, "cameras": store.attrs.get("cameras") or list(store.views),
             "train_seconds": round(time.time() - t1, 2),
-            "feature_seconds": round(t_feat, 2), "logs": {k: float(v) for k, v in logs.items()},
+            "feature_seconds": round(t_feat, 2), "logs": {k: (v if isinstance(v, int) else float(v)) for k, v in logs.items()},
         }
         save_policy(model, tmp, summary)
         if out.exists():

@@ -203,13 +203,17 @@ def make_policy(name: str, config: PolicyConfig) -> Policy:
     return policy_class(name)(config)
 
 
-def make_config(name: str, env: str | None = None, **overrides) -> PolicyConfig:
-    """The policy's config with the env's preset (Tables 11-13) and then ``overrides`` applied."""
+def make_config(name: str, env: str | None = None, strict: bool = False, **overrides) -> PolicyConfig:
+    """The policy's config with the env's preset (Tables 11-13) and then ``overrides`` applied.
+
+    An env without a preset gets the defaults, unless ``strict`` (a preset asked for by name)."""
     cls = policy_class(name).config_class
     mod = importlib.import_module(cls.__module__)
     presets = getattr(mod, "PRESETS", {})
     d = {}
     if env is not None:
+        if strict and env not in presets:
+            raise DynamoError(f"{name}: no preset {env!r}; known: {', '.join(presets) or '(none)'}")
         d.update(presets.get(env, {}))
     d.update({k: v for k, v in overrides.items() if v is not None})
     return config_from_dict(cls, d)
@@ -280,7 +284,7 @@ def fit(policy: Policy, windows: Windows, log_dir: str | Path | None = None, pro
         if writer:
             writer.close()
     policy.eval()
-    logs["steps"] = gstep
+    logs["steps"] = int(gstep)
     return logs
 
 

@@ -44,6 +44,7 @@ def encode_frames(encoder, frames: np.ndarray | torch.Tensor, device: str = "cpu
     x = torch.as_tensor(np.asarray(frames))
     B, V = x.shape[:2]
     x = x.to(device).permute(0, 1, 4, 2, 3).flatten(0, 1)          # (B*V, 3, H, W)
+    x = x.contiguous(memory_format=torch.channels_last)             # NHWC: the fast layout for CPU convolutions
     with autocast(device):
         z = encoder(x)
     return z.float().reshape(B, V * z.shape[-1]).cpu().numpy()

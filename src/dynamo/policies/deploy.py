@@ -71,7 +71,7 @@ class DeployedPolicy:
     def __init__(self, model, meta: dict, encoder=None, device: str = "cpu"):
         self.model = model.to(device).eval()
         self.meta = meta
-        self.encoder = encoder
+        self.encoder = encoder.to(memory_format=torch.channels_last) if encoder is not None else None
         self.device = device
         c = model.config
         self.obs_horizon, self.action_horizon = c.obs_horizon, c.action_horizon

@@ -37,6 +37,8 @@ class DiffusionConfig(PolicyConfig):
 PRESETS = {
     "pusht": dict(obs_horizon=2, pred_horizon=10, action_horizon=8, batch_size=256, lr=1e-4, weight_decay=0.0),
     # CPU-sized variant used for the Push-T state reference runs (1 thread, minutes)
-    "pusht-state": dict(obs_horizon=2, pred_horizon=10, action_horizon=8, batch_size=256, lr=1e-3,
-                        weight_decay=0.0, n_layer=4, n_emb=128, num_inference_steps=100),
+    # CPU-sized variant for the Push-T state reference runs (1 thread, minutes): a 2-layer net, Diffusion Policy's
+    # own Push-T horizons (predict 16, execute 8), 10 DDPM inference steps (of the 100 trained) to keep rollouts short
+    "pusht-state": dict(obs_horizon=2, pred_horizon=16, action_horizon=8, batch_size=128, lr=1e-3,
+                        weight_decay=0.0, n_layer=2, n_emb=128, num_inference_steps=10),
 }

@@ -18,6 +18,7 @@ class KNNConfig(PolicyConfig):
 
 PRESETS = {
     "pusht": dict(k=5, pred_horizon=8, action_horizon=8),
-    # the lead's calibration on Push-T state: 1-NN executing 8-action chunks (averaging 5 neighbours hurt)
-    "pusht-state": dict(k=1, pred_horizon=8, action_horizon=8),
+    # Push-T state: 1-NN (averaging 5 neighbours hurt: they disagree about which side to push from), and 16-action
+    # chunks: on the scripted expert's demos 16 beat 8, 24 and 32 (0.56 vs 0.41 / 0.50 / 0.53 on 20 episodes)
+    "pusht-state": dict(k=1, pred_horizon=16, action_horizon=16),
 }

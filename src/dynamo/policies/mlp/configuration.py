@@ -24,6 +24,6 @@ PRESETS = {
     "pusht": dict(obs_horizon=5, pred_horizon=5, action_horizon=5, hidden_dim=256, depth=8, lr=1e-4, batch_size=256,
                   weight_decay=0.0),
     # the lead's calibration on Push-T *state* (140 demos): two stacked states, predict 8, execute 4, small input noise
-    "pusht-state": dict(obs_horizon=2, pred_horizon=8, action_horizon=4, hidden_dim=256, depth=8, lr=3e-4,
+    "pusht-state": dict(obs_horizon=2, pred_horizon=8, action_horizon=4, hidden_dim=256, depth=8, lr=1e-3,
                         batch_size=256, input_noise=0.05),
 }

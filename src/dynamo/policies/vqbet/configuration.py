@@ -44,4 +44,7 @@ PRESETS = {
     "pusht": dict(batch_size=512, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5.5e-5, weight_decay=2e-4),
     "libero": dict(batch_size=64, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4,
                    goal_conditioned=True),
+    # CPU-sized variant for the Push-T state reference runs (1 thread, minutes): smaller GPT, higher lr
+    "pusht-state": dict(batch_size=128, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5e-4, weight_decay=2e-4,
+                        n_layer=3, n_head=4, n_embd=96, dropout=0.0, vqvae_steps=400, input_noise=0.05),
 }
