@@ -18,7 +18,8 @@ class KNNConfig(PolicyConfig):
 
 PRESETS = {
     "pusht": dict(k=5, pred_horizon=8, action_horizon=8),
-    # Push-T state: 1-NN (averaging 5 neighbours hurt: they disagree about which side to push from), and 16-action
-    # chunks: on the scripted expert's demos 16 beat 8, 24 and 32 (0.56 vs 0.41 / 0.50 / 0.53 on 20 episodes)
-    "pusht-state": dict(k=1, pred_horizon=16, action_horizon=16),
+    # Push-T state: 1-NN (averaging 5 neighbours hurt: they disagree about which side to push from), executing
+    # 12-action chunks. On 140 scripted-expert demos, 50 episodes: chunk 8 -> 0.41, 12 -> 0.65, 16 -> 0.56 mean final
+    # coverage (20 episodes: 20 -> 0.63, 24 -> 0.50, 32 -> 0.53); two stacked states instead of one did not help.
+    "pusht-state": dict(k=1, pred_horizon=12, action_horizon=12),
 }
