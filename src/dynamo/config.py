@@ -34,6 +34,8 @@ class PretrainConfig:
     n_embd: int = 120
     cov_coef: float = 0.04            # lambda
     cov_norm: str = "paper"           # paper: (1/d) sum_{i!=j} C_ij^2 | offdiag_mean: mean over off-diagonal entries (public code)
+    dyn_center: bool = False          # not in the paper: centre s^ and s* on the batch mean of sg(s*) before the cosine
+                                      # (removes the shared-offset shortcut that collapses directions at small budgets)
 
     # --- ablations (Table 5)
     no_forward: bool = False          # predict s*_{t} from z_{t} only (same-step target)
@@ -104,8 +106,10 @@ PRESETS.update({
     "libero_ft": dict(PRESETS["libero"], **dict(_FT, target="ema", ema_beta=0.99)),
     "allegro_ft": dict(obs_context=5, **_SIMSIAM, z_dim=32, **_T_6, **_FT),
 })
-# CPU-sized preset for the embedded toy world (see README, "What it takes on a CPU").
-PRESETS["toy"] = dict(PRESETS["pusht"])
+# CPU-sized preset for the embedded toy world: the paper's Push-T values (ResNet18, SimSiam, z = 8, 6/6/120
+# transformers, lr 1e-4, clip 0.1, lambda 0.04) at a budget that fits the 10-minute quickstart on 2 cores:
+# 500 steps of 16 windows x 5 frames (40k frames). See README, "Findings".
+PRESETS["toy"] = dict(PRESETS["pusht"], steps=500, batch_size=16, ckpt_every=100)
 
 ABLATIONS: dict[str, dict] = {
     "full": {},

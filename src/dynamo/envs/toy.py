@@ -27,7 +27,7 @@ R_AGENT = 0.035
 R_BLOCK = 0.035          # contact radius; rendered as a square of side 2 * R_BLOCK * 0.9
 SUCCESS_RADIUS = 0.05
 MAX_STEPS = 80
-DISTRACTORS = ("momentum", "jumpy")
+DISTRACTORS = ("momentum", "jumpy", "robot")
 STATE_NAMES = ["agent_x", "agent_y", "block_x", "block_y", "target_x", "target_y", "arm_cos", "arm_sin"]
 
 _COL_BG1, _COL_BG2 = np.array([30, 30, 38.0]), np.array([44, 44, 56.0])
@@ -93,8 +93,10 @@ class ToyPushEnv(gym.Env if gym is not None else object):
         # (predictable from the past frames) or in random jumps (unpredictable from the past)
         if self.distractor == "momentum":
             self.arm_omega = 0.92 * self.arm_omega + self._rng.normal(0, 0.03)
-        else:
+        elif self.distractor == "jumpy":
             self.arm_omega = self._rng.normal(0, 0.35)
+        else:                                   # robot: the arm is the agent's own link, it follows the action
+            self.arm_omega = 0.0
         self.arm_delta += self.arm_omega
         if abs(self.arm_delta) > 1.2:                          # bounce off the ends of the swing
             self.arm_delta = np.sign(self.arm_delta) * 2.4 - self.arm_delta
@@ -109,6 +111,9 @@ class ToyPushEnv(gym.Env if gym is not None else object):
 
     @property
     def arm_angle(self) -> float:
+        if self.distractor == "robot":
+            d = self.agent - self.pivot
+            return float(np.arctan2(d[1], d[0]))
         return self.arm_base + self.arm_delta
 
     def state(self) -> np.ndarray:
@@ -133,7 +138,10 @@ class ToyPushEnv(gym.Env if gym is not None else object):
         img = np.where(stripes, _COL_BG1, _COL_BG2)
         # arm: a thick segment from the pivot, 0.8 long, 0.11 thick, with a wide "hand"
         u = np.array([np.cos(self.arm_angle), np.sin(self.arm_angle)])
-        tip = self.pivot + 0.8 * u
+        if self.distractor == "robot":   # a thick link from the base to just behind the agent (the end effector)
+            tip = self.agent - u * (R_AGENT + 0.1)
+        else:
+            tip = self.pivot + 0.8 * u
         ab = tip - self.pivot
         t = np.clip(((px - self.pivot[0]) * ab[0] + (py - self.pivot[1]) * ab[1]) / (ab @ ab), 0, 1)
         dseg = np.hypot(px - (self.pivot[0] + t * ab[0]), py - (self.pivot[1] + t * ab[1])) - 0.055
