@@ -30,7 +30,9 @@ class EnvSpec:
 
 
 REGISTRY: dict[str, EnvSpec] = {
-    "toy": EnvSpec("toy", "dynamo.envs.toy", "procedural world: a small pushed block and a large distractor arm", 80, 1),
+    "toy": EnvSpec("toy", "dynamo.envs.toy", "procedural world: a small pushed block, a large arm swinging on its own", 80, 1),
+    "toy_jumpy": EnvSpec("toy_jumpy", "dynamo.envs.toy_jumpy", "toy world, the arm and stripes jump at random", 80, 1),
+    "toy_robot": EnvSpec("toy_robot", "dynamo.envs.toy_robot", "toy world, the large arm is the agent's own link", 80, 1),
     "pusht": EnvSpec("pusht", "dynamo.envs.pusht", "Push-T (gym-pusht), coverage of the goal area", 300, 1),
     "blockpush": EnvSpec("blockpush", "dynamo.envs.blockpush", "two blocks, two targets, two views (pybullet)", 350, 2),
 }

@@ -199,6 +199,7 @@ class ToyExpert:
 
 # ---- env-module contract (dynamo.envs.base) -------------------------------------------------------------
 def make_env(image_size: int = 64, seed: int | None = None, **kw) -> ToyPushEnv:
+    kw.pop("render", None)
     return ToyPushEnv(image_size=image_size, seed=seed, **kw)
 
 

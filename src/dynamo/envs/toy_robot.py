@@ -1,0 +1,10 @@
+"""The toy world with the 'robot' distractor (see dynamo.envs.toy): registered as env 'toy_robot'."""
+
+from functools import partial
+
+from dynamo.envs import toy
+from dynamo.envs.toy import STATE_NAMES, aggregate_metrics, episode_metrics, make_expert  # noqa: F401
+
+DISTRACTOR = "robot"
+make_env = partial(toy.make_env, distractor=DISTRACTOR)
+expert_episode = partial(toy.expert_episode, distractor=DISTRACTOR)
