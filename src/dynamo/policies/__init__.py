@@ -6,6 +6,12 @@
 - one folder per policy with ``configuration.py`` (dataclass + per-env presets) and ``modeling.py``
 
 :func:`train_policy` is what ``dynamo train-policy`` runs.
+
+Reference row, Push-T with ``--encoder state`` (140 scripted-expert demos at 64 px, ``--preset pusht-state``,
+1 CPU thread, 50 evaluation episodes, mean final coverage / success): kNN 1-NN with 12-action chunks 0.65 / 60%
+(no training); MLP 16k steps (4 min) 0.62 / 32%; VQ-BeT 6k prior steps (7.5 min) 0.54 / 16%; Diffusion Policy
+(2-layer, 2k steps, 10 DDPM inference steps) 0.06 / 0%. The parametric heads were still improving with steps
+(MLP 4k -> 0.31, 8k -> 0.56, 16k -> 0.62): these are CPU budgets, far below the paper's (thousands of epochs).
 """
 
 from __future__ import annotations

@@ -23,7 +23,9 @@ class MLPConfig(PolicyConfig):
 PRESETS = {
     "pusht": dict(obs_horizon=5, pred_horizon=5, action_horizon=5, hidden_dim=256, depth=8, lr=1e-4, batch_size=256,
                   weight_decay=0.0),
-    # the lead's calibration on Push-T *state* (140 demos): two stacked states, predict 8, execute 4, small input noise
+    # Push-T *state* (the lead's calibration): two stacked states, predict 8, execute 4, small input noise. On 140
+    # scripted-expert demos, 50 episodes, mean final coverage grows with steps: 4k -> 0.31, 8k -> 0.56, 16k -> 0.62
+    # (batch 256, lr 1e-3, 1 CPU thread: 16k steps ~ 4 min).
     "pusht-state": dict(obs_horizon=2, pred_horizon=8, action_horizon=4, hidden_dim=256, depth=8, lr=1e-3,
                         batch_size=256, input_noise=0.05),
 }

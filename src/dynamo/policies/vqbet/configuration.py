@@ -44,7 +44,9 @@ PRESETS = {
     "pusht": dict(batch_size=512, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5.5e-5, weight_decay=2e-4),
     "libero": dict(batch_size=64, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4,
                    goal_conditioned=True),
-    # CPU-sized variant for the Push-T state reference runs (1 thread, minutes): smaller GPT, higher lr
+    # CPU-sized variant for the Push-T state reference runs (1 thread, minutes): smaller GPT, higher lr. 140 demos,
+    # 50 episodes: 2.5k prior steps -> 0.15 mean final coverage (0.42 max), 6k -> 0.54 (0.69 max); 16-action chunks
+    # were worse (0.03 at 2k)
     "pusht-state": dict(batch_size=128, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5e-4, weight_decay=2e-4,
                         n_layer=3, n_head=4, n_embd=96, dropout=0.0, vqvae_steps=400, input_noise=0.05),
 }
