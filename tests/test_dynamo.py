@@ -34,22 +34,25 @@ def test_dynamics_loss_by_hand():
     assert dynamics_loss(pred, tgt).item() == pytest.approx(0.5)
 
 
-def test_forward_matches_equation_1():
-    """The objective's loss equals Eq. 1 computed step by step, with z_t read at position t+1."""
+@pytest.mark.parametrize("center", [False, True])
+def test_forward_matches_equation_1(center):
+    """The objective's loss equals Eq. 1 computed step by step, with z_t read at position t+1.
+    With dyn_center (not in the paper) s^ and s* are first centred on the batch mean of the targets of each view."""
     torch.manual_seed(0)
-    m = DynaMo(tiny_cfg(), n_views=2).eval()
+    m = DynaMo(tiny_cfg(dyn_center=center), n_views=2).eval()
     frames = torch.randint(0, 255, (2, 3, 2, 3, 16, 16), dtype=torch.uint8)   # B=2, h=3, V=2
     out = m({"frames": frames})
     total_dyn, covs = [], []
     for v in range(2):
         s = torch.stack([m.encoder(frames[:, t, v]) for t in range(3)], dim=1)  # (B, h, d)
         q_out = m.inverse_dynamics(s)
+        mu = s[:, 1:].reshape(-1, s.shape[-1]).mean(0) if center else torch.zeros(s.shape[-1])
         for t in range(2):                                                      # transitions t -> t+1
             z_t = q_out[:, : t + 2][:, t + 1]                                    # causal: saw s_{<=t+1}
             fd_in = torch.cat([s[:, : t + 1], q_out[:, 1: t + 2]], dim=-1)       # (s_{<=t}, z_{<=t})
             s_hat = m.forward_dynamics(fd_in)[:, t]
             assert torch.allclose(q_out[:, t + 1], z_t)
-            cos = torch.nn.functional.cosine_similarity(s_hat, s[:, t + 1], dim=-1)
+            cos = torch.nn.functional.cosine_similarity(s_hat - mu, s[:, t + 1] - mu, dim=-1)
             total_dyn.append(1 - cos)
         covs.append(covariance_loss(s.reshape(-1, s.shape[-1])))
     dyn = torch.cat(total_dyn).mean()

@@ -107,9 +107,10 @@ PRESETS.update({
     "allegro_ft": dict(obs_context=5, **_SIMSIAM, z_dim=32, **_T_6, **_FT),
 })
 # CPU-sized preset for the embedded toy world: the paper's Push-T values (ResNet18, SimSiam, z = 8, 6/6/120
-# transformers, lr 1e-4, clip 0.1, lambda 0.04) at a budget that fits the 10-minute quickstart on 2 cores:
-# 500 steps of 16 windows x 5 frames (40k frames). See README, "Findings".
-PRESETS["toy"] = dict(PRESETS["pusht"], steps=500, batch_size=16, ckpt_every=100)
+# transformers, lr 1e-4, clip 0.1, lambda 0.04) at a budget that fits the 10-minute quickstart on 2 cores
+# (500 steps of 16 windows x 5 frames, 40k frames), plus one switch that is not in the paper: dyn_center,
+# without which DynaMo collapses in direction at this budget (README, "Findings").
+PRESETS["toy"] = dict(PRESETS["pusht"], steps=500, batch_size=16, ckpt_every=100, dyn_center=True)
 
 ABLATIONS: dict[str, dict] = {
     "full": {},

@@ -19,7 +19,9 @@ def add_parser(sub):
     p = sub.add_parser("quickstart", help="collect the toy world, pretrain DynaMo, probe it against random init",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default="quickstart", help="folder for data, runs and the report")
-    p.add_argument("--episodes", type=int, default=120)
+    p.add_argument("--world", default="toy_robot", help="toy_robot (default: the large arm is the agent, as in Block "
+                   "Pushing) | toy (the arm swings on its own) | toy_jumpy")
+    p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--steps", type=int, default=None, help="pretraining steps (default: the toy preset's)")
     p.add_argument("--seed", type=int, default=0)
@@ -44,9 +46,9 @@ def run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    data = out / "data" / f"toy{args.image_size}"
-    _say(f"1/4 collecting {args.episodes} toy-world demonstrations at {args.image_size} px -> {data}")
-    store = collect("toy", args.episodes, image_size=args.image_size, seed=args.seed, out=data, workers=1)
+    data = out / "data" / f"{args.world}{args.image_size}"
+    _say(f"1/4 collecting {args.episodes} {args.world} demonstrations at {args.image_size} px -> {data}")
+    store = collect(args.world, args.episodes, image_size=args.image_size, seed=args.seed, out=data, workers=1)
     _say(f"    {store}")
 
     run_dir = out / "runs" / "dynamo"
@@ -80,7 +82,7 @@ def run(args) -> int:
     print("\n" + summary["table"])
 
     if not args.no_policy:
-        summary["policy"] = _policy_stage(out, data, run_dir, args.image_size)
+        summary["policy"] = _policy_stage(out, data, run_dir, args.image_size, args.world)
     summary["minutes"] = round((time.time() - t0) / 60, 1)
     write_json(out / "report.json", {k: v for k, v in summary.items() if k != "table"})
     (out / "report.md").write_text(summary["table"] + "\n")
@@ -132,7 +134,7 @@ def _summary(results: dict) -> dict:
     return {"probes": out, "table": "\n".join(rows)}
 
 
-def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, episodes: int = 20) -> dict:
+def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, world: str, episodes: int = 20) -> dict:
     """kNN (VINN) policy on DynaMo's frozen embeddings and on a random-init encoder's, rolled out in the toy world."""
     import functools
 
@@ -154,9 +156,9 @@ def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, episode
         if path.exists():
             results[name] = json.loads(path.read_text())
             continue
-        _say(f"4/4 rolling out the {name} kNN policy for {episodes} toy-world episodes"
+        _say(f"4/4 rolling out the {name} kNN policy for {episodes} {world} episodes"
              + (f" (videos: {out / 'videos'})" if name == "dynamo" else ""))
-        res = evaluate("toy", functools.partial(load_policy, str(pol)), episodes, seed=0, workers=1, image_size=image_size,
+        res = evaluate(world, functools.partial(load_policy, str(pol)), episodes, seed=0, workers=1, image_size=image_size,
                        video_dir=str(out / "videos") if name == "dynamo" else None, n_videos=2)
         results[name] = res["summary"]
         write_json(path, res["summary"])

@@ -102,8 +102,9 @@ class DynaMo(Objective):
             fd_in = s_views[:, :-1] if self.cfg.no_inverse else torch.cat([s_views[:, :-1], z], dim=-1)
             s_hat = self.forward_dynamics(fd_in)              # s^_{t+1}, (B V, h-1, d)
             target = s_star[:, 1:]
-        if self.cfg.dyn_center:  # optional (not in Eq. 1): no credit for a component shared by all frames
-            mu = target.detach().reshape(-1, d).mean(0)
+        if self.cfg.dyn_center:  # optional (not in Eq. 1): no credit for a component shared by all frames of a view
+            mu = target.detach().view(B, V, h - 1, d).mean(dim=(0, 2), keepdim=True).expand(B, V, 1, d)
+            mu = mu.reshape(B * V, 1, d)
             s_hat, target = s_hat - mu, target - mu
         l_dyn = dynamics_loss(s_hat, target)
 
