@@ -77,7 +77,7 @@ def _fixed_loss(objective, batch, seed=123) -> float:
 
 
 def train_and_compare(store, tmp_path, method, steps=12, **overrides):
-    cfg = make_config("toy", dict(method=method, batch_size=8, steps=steps, warmup_epochs=0, log_every=1,
+    cfg = make_config("pusht", dict(method=method, batch_size=8, steps=steps, warmup_epochs=0, log_every=1,
                                   val_fraction=0.2, bf16="off", ckpt_every=10_000, seed=0,
                                   **{**SMALL_T, **SMALL_CNN, **overrides}))
     tr = Trainer(cfg, store, tmp_path / f"run_{method}", device="cpu", progress=False, log=lambda *a: None)
@@ -98,7 +98,7 @@ ADAM = dict(optimizer="adamw", lr=3e-3, grad_clip=0.0)
 @pytest.mark.parametrize("method,overrides", [
     ("byol", dict(ADAM, ema_beta=0.9, method_kwargs={"proj_hidden": 64, "proj_dim": 32})),
     ("byol_t", dict(ADAM, ema_beta=0.9, method_kwargs={"proj_hidden": 64, "proj_dim": 32})),
-    ("moco", dict(ADAM, steps=25, ema_beta=0.9, method_kwargs={"mlp_dim": 64, "dim": 32, "temperature": 0.2})),
+    ("moco", dict(ADAM, steps=40, ema_beta=0.9, method_kwargs={"mlp_dim": 64, "dim": 32, "temperature": 0.2})),
     ("tcn_sv", dict(ADAM, method_kwargs={"window": 6, "neg_gap": 3, "loss": "npairs"})),
     ("tcn_sv", dict(ADAM, method_kwargs={"window": 6, "neg_gap": 3})),
     ("rpt", dict(ADAM, obs_context=4, ema_beta=0.9)),
@@ -136,7 +136,7 @@ def test_ground_truth_actions_are_aligned_with_transitions(colour_store, method)
     from dynamo.data.windows import WindowBatches
     from dynamo.ssl import build_objective
 
-    cfg = make_config("toy", dict(method=method, obs_context=3, z_dim=4, n_layer=1, n_head=2, n_embd=64,
+    cfg = make_config("pusht", dict(method=method, obs_context=3, z_dim=4, n_layer=1, n_head=2, n_embd=64,
                                   cov_coef=0.0, arch="small_cnn", arch_kwargs={"embed_dim": 2, "width": 8}))
     store = EpisodeStore(colour_store)
     torch.manual_seed(0)
@@ -164,7 +164,7 @@ def test_tcn_multiview_on_two_view_store(toy_store_2view, tmp_path):
 
 
 def test_tcn_mv_needs_two_views(toy_store, tmp_path):
-    cfg = make_config("toy", dict(method="tcn_mv", **SMALL_CNN, batch_size=8, steps=1))
+    cfg = make_config("pusht", dict(method="tcn_mv", **SMALL_CNN, batch_size=8, steps=1))
     with pytest.raises(DynamoError, match="two or more"):
         Trainer(cfg, toy_store, tmp_path / "r", device="cpu", progress=False)
 
@@ -180,7 +180,7 @@ def test_byol_with_lars_moves_and_resumes(toy_store, tmp_path, monkeypatch):
                   method_kwargs={"proj_hidden": 64, "proj_dim": 32}, **SMALL_CNN)
     from dynamo.ssl.lars import LARS
 
-    full = Trainer(make_config("toy", dict(common, steps=6)), toy_store, tmp_path / "a", device="cpu", progress=False)
+    full = Trainer(make_config("pusht", dict(common, steps=6)), toy_store, tmp_path / "a", device="cpu", progress=False)
     assert isinstance(full.opt, LARS) and full.opt.param_groups[0]["lr_scale"] == pytest.approx(8 / 256)
     w0 = full.objective.encoder.state_dict()["net.0.weight"].clone()
     full.fit()
@@ -196,11 +196,11 @@ def test_byol_with_lars_moves_and_resumes(toy_store, tmp_path, monkeypatch):
         return out
 
     monkeypatch.setattr(train_mod, "save_checkpoint", save_then_stop)
-    part = Trainer(make_config("toy", dict(common, steps=6)), toy_store, tmp_path / "b", device="cpu", progress=False)
+    part = Trainer(make_config("pusht", dict(common, steps=6)), toy_store, tmp_path / "b", device="cpu", progress=False)
     with pytest.raises(_Stop):
         part.fit()
     monkeypatch.setattr(train_mod, "save_checkpoint", save)
-    rest = Trainer(make_config("toy", dict(common, steps=6)), toy_store, tmp_path / "b", device="cpu", progress=False)
+    rest = Trainer(make_config("pusht", dict(common, steps=6)), toy_store, tmp_path / "b", device="cpu", progress=False)
     rest.fit(resume=True)
     for k, v in full.objective.state_dict().items():
         torch.testing.assert_close(rest.objective.state_dict()[k], v, msg=k)
@@ -210,13 +210,13 @@ def test_ground_truth_variants_need_actions(tmp_path):
     eps = [{k: v for k, v in _episode(s).items() if k != "action"} for s in range(3)]
     store = write_store(tmp_path / "noact", eps).path
     for method in ("inverse_gt", "dynamo_gt"):
-        cfg = make_config("toy", dict(method=method, **SMALL_CNN, **SMALL_T, batch_size=4, steps=1, obs_context=3))
+        cfg = make_config("pusht", dict(method=method, **SMALL_CNN, **SMALL_T, batch_size=4, steps=1, obs_context=3))
         with pytest.raises(DynamoError, match="no actions"):
             Trainer(cfg, store, tmp_path / method, device="cpu", progress=False)
 
 
 def test_unknown_method_option_is_an_error(toy_store, tmp_path):
-    cfg = make_config("toy", dict(method="byol", **SMALL_CNN, batch_size=8, steps=1, method_kwargs={"nope": 1}))
+    cfg = make_config("pusht", dict(method="byol", **SMALL_CNN, batch_size=8, steps=1, method_kwargs={"nope": 1}))
     with pytest.raises(DynamoError, match="nope"):
         Trainer(cfg, toy_store, tmp_path / "r", device="cpu", progress=False)
 
@@ -332,7 +332,7 @@ def test_tcn_samples_near_positives_and_far_negatives():
 
     torch.manual_seed(0)
     o = _indexed_frames()
-    cfg = make_config("toy", dict(method="tcn_sv", **SMALL_CNN))
+    cfg = make_config("pusht", dict(method="tcn_sv", **SMALL_CNN))
     sv = TCN(cfg, multi_view=False, n_views=2, opts=TCNOptions(window=8, pos_radius=1, neg_gap=4))
     mv = TCN(cfg, multi_view=True, n_views=2, opts=TCNOptions(window=8, neg_gap=4))
     for _ in range(20):
@@ -350,11 +350,11 @@ def test_byol_t_pairs_adjacent_frames():
     from dynamo.ssl.byol import BYOL, BYOLOptions
 
     o = _indexed_frames(B=64, T=2, V=1)
-    cfg = make_config("toy", dict(method="byol_t", **SMALL_CNN))
+    cfg = make_config("pusht", dict(method="byol_t", **SMALL_CNN))
     x1, x2 = BYOL(cfg, temporal=True, opts=BYOLOptions(proj_hidden=8, proj_dim=4, temporal_prob=0.5)).pairs(o)
     t1, t2 = x1[:, 0, 0, 0] // 10, x2[:, 0, 0, 0] // 10
     assert (t1 == 0).all() and 10 < int((t2 == 1).sum()) < 54          # about half the pairs are (o_t, o_{t+1})
-    x1, x2 = BYOL(make_config("toy", dict(method="byol", **SMALL_CNN)), opts=BYOLOptions(proj_hidden=8, proj_dim=4)).pairs(o[:, :1])
+    x1, x2 = BYOL(make_config("pusht", dict(method="byol", **SMALL_CNN)), opts=BYOLOptions(proj_hidden=8, proj_dim=4)).pairs(o[:, :1])
     assert torch.equal(x1, x2)
 
 
@@ -373,7 +373,7 @@ def test_mae_masking_and_patch_order():
 def test_rpt_masks_at_least_one_and_keeps_one():
     from dynamo.ssl.rpt import RPT, RPTOptions
 
-    cfg = make_config("toy", dict(method="rpt", obs_context=2, **SMALL_CNN, **SMALL_T))
+    cfg = make_config("pusht", dict(method="rpt", obs_context=2, **SMALL_CNN, **SMALL_T))
     for ratio in (0.0, 0.5, 1.0):
         M = RPT(cfg, RPTOptions(mask_ratio=ratio)).mask(50, 2, "cpu")
         assert (M.sum(1) == 1).all()
