@@ -136,6 +136,17 @@ def parse_value(text: str):
         return text
 
 
+def parse_sets(items) -> dict:
+    """--set KEY=VALUE items (repeatable) -> {KEY: parsed VALUE} (see :func:`parse_value`)."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise DynamoError(f"--set {item!r}: expected KEY=VALUE")
+        k, v = item.split("=", 1)
+        out[k.strip()] = parse_value(v.strip())
+    return out
+
+
 def make_config(preset: str = "pusht", overrides: dict | None = None, ablation: str | None = None) -> PretrainConfig:
     if preset not in PRESETS:
         raise DynamoError(f"unknown preset {preset!r}; known: {', '.join(sorted(PRESETS))}")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dynamo import DynamoError
 
 
 def add_parser(sub):
@@ -32,14 +31,9 @@ def add_parser(sub):
 
 
 def config_from_args(args):
-    from dynamo.config import make_config, parse_value
+    from dynamo.config import make_config, parse_sets
 
-    overrides = {}
-    for item in args.set:
-        if "=" not in item:
-            raise DynamoError(f"--set {item!r}: expected FIELD=VALUE")
-        k, v = item.split("=", 1)
-        overrides[k.strip()] = parse_value(v.strip())
+    overrides = parse_sets(args.set)
     for field, val in (("method", args.method), ("epochs", args.epochs), ("steps", args.steps),
                        ("batch_size", args.batch_size), ("lr", args.lr), ("arch", args.arch), ("init", args.init)):
         if val is not None:

@@ -68,14 +68,9 @@ def _csv(text):
 
 def run(args) -> int:
     from dynamo.cli import print_json
-    from dynamo.config import parse_value
+    from dynamo.config import parse_sets
 
-    overrides = {}
-    for item in args.set:
-        if "=" not in item:
-            raise DynamoError(f"--set {item!r}: expected KEY=VALUE")
-        k, v = item.split("=", 1)
-        overrides[k.strip()] = parse_value(v.strip())
+    overrides = parse_sets(args.set)
     weights = {k: getattr(args, k) for k in ("imagenet", "r3m", "vc1", "mvp") if getattr(args, k)}
     result = reproduce(args.table, scale=args.scale, envs=_csv(args.envs), seeds=args.seeds, out=args.out,
                        policies=_csv(args.policy), methods=_csv(args.methods), proprio=args.proprio, weights=weights,

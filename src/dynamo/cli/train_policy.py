@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import json
 
-from dynamo import DynamoError
 
 
 def add_parser(sub):
@@ -36,17 +34,7 @@ def add_parser(sub):
     p.set_defaults(func=run)
 
 
-def parse_sets(items: list[str]) -> dict:
-    out = {}
-    for it in items:
-        if "=" not in it:
-            raise DynamoError(f"--set {it}: expected KEY=VALUE")
-        k, v = it.split("=", 1)
-        try:
-            out[k.strip()] = json.loads(v)
-        except json.JSONDecodeError:
-            out[k.strip()] = v
-    return out
+from dynamo.config import parse_sets  # noqa: E402  (the one --set parser, shared by every verb)
 
 
 def run(args) -> int:
