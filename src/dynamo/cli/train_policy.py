@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 
-
-
 def add_parser(sub):
     p = sub.add_parser("train-policy", help="train VQ-BeT / Diffusion Policy / MLP / kNN on frozen embeddings",
                        description="Encode DATA once with the frozen encoder (cached beside DATA), train a policy "
