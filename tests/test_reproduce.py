@@ -184,3 +184,15 @@ def test_table4_finetunes_from_the_imagenet_file(tmp_path):
     ft = json.loads(next((out / "runs" / "toy32px-6ep").glob("dynamo_ft-*/config.json")).read_text())["config"]
     assert ft["init"] == f"imagenet:{path}" and ft["lr"] == 1e-5 and ft["arch"] == "resnet18"
     assert rec["dynamo_ft"]["paper"] is None and R.TABLES[4].paper["dynamo_ft"]["pusht"] == 0.50
+
+
+def test_table5_runs_in_the_robot_toy_world_by_default(tmp_path):
+    """Table 5's default column is toy_robot (the big arm is the agent, as in the paper's robot scenes); the plain toy
+    world stays available with --envs toy. A dry run lists the stages without running any."""
+    res = reproduce(5, out=tmp_path / "r", dry_run=True, progress=False, say=lambda *_: None)
+    text = res["table_text"]
+    assert "collect 120 toy_robot demos at 64 px" in text
+    assert "pretrain toy_robot/no_inverse seed 0" in text and "pretrain toy_robot/dynamo seed 0" in text
+    assert not (tmp_path / "r" / "data").exists()                            # nothing was run
+    cfg, _ = R.pretrain_config(R.REPS["dynamo"], "toy_robot", 0, R.budget("mini"), n_views=1, action_dim=2)
+    assert cfg.dyn_center and cfg.method == "dynamo"                         # the toy preset, as on "toy"

@@ -31,13 +31,19 @@ from dataclasses import dataclass, field
 from dynamo import DynamoError
 
 # ---- environments ---------------------------------------------------------------------------------------------
-ENV_METRIC = {"pusht": "final_coverage_mean", "blockpush": "blocks_in_target_mean", "toy": "success_rate"}
-METRIC_LABEL = {"pusht": "final coverage (/1)", "blockpush": "blocks in target (/2)", "toy": "success rate (/1)"}
-PRETRAIN_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "toy": "toy"}
-POLICY_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "toy": None}
-ACTION_DIM = {"pusht": 2, "blockpush": 2, "toy": 2}
-PROPRIO_DIMS = {"pusht": 2, "blockpush": 2, "toy": 2}          # agent / effector x, y: the first two state dims
-BLOCK_DIMS = {"pusht": [2, 3], "blockpush": [2, 3, 5, 6], "toy": [2, 3]}   # state dims of the block(s) position
+# the toy worlds (dynamo.envs.toy): "toy" has a large arm swinging on its own (a distractor), "toy_robot" makes that
+# arm the agent's own link, moved by the actions (the paper's premise, as in Block Pushing; the quickstart's world)
+TOY_WORLDS = ("toy", "toy_robot")
+ENV_METRIC = {"pusht": "final_coverage_mean", "blockpush": "blocks_in_target_mean",
+              **{w: "success_rate" for w in TOY_WORLDS}}
+METRIC_LABEL = {"pusht": "final coverage (/1)", "blockpush": "blocks in target (/2)",
+                **{w: "success rate (/1)" for w in TOY_WORLDS}}
+PRETRAIN_PRESET = {"pusht": "pusht", "blockpush": "blockpush", **{w: "toy" for w in TOY_WORLDS}}
+POLICY_PRESET = {"pusht": "pusht", "blockpush": "blockpush", **{w: None for w in TOY_WORLDS}}
+ACTION_DIM = {"pusht": 2, "blockpush": 2, **{w: 2 for w in TOY_WORLDS}}
+PROPRIO_DIMS = {"pusht": 2, "blockpush": 2, **{w: 2 for w in TOY_WORLDS}}   # agent / effector x, y: first 2 state dims
+BLOCK_DIMS = {"pusht": [2, 3], "blockpush": [2, 3, 5, 6],                    # state dims of the block(s) position
+              **{w: [2, 3] for w in TOY_WORLDS}}
 PAPER_ENVS = {"kitchen": "Franka Kitchen", "blockpush": "Block Pushing", "pusht": "Push-T", "libero": "LIBERO Goal"}
 
 # where each pretrained representation's weights file is published (nothing is downloaded here)
@@ -136,7 +142,7 @@ TABLES: dict[int, Table] = {
              "envs", _cols(
         _ENV4, ("dynamo", 100, 100, 100, 100), ("no_forward", 34, 8, 44, 33), ("no_inverse", 72, 35, 97, 41),
         ("no_bottleneck", 92, 22, 9, 75), ("no_cov", 94, 62, 85, 59), ("no_stopgrad", 1, 5, 9, 0),
-        ("short_context", 100, 75, 88, 89)), relative_to="dynamo", default_envs=("toy",)),
+        ("short_context", 100, 75, 88, 89)), relative_to="dynamo", default_envs=("toy_robot",)),
     6: Table(6, "Variants with ground-truth actions, relative to full DynaMo (%)", ("dynamo", "inverse_gt", "dynamo_gt"),
              "envs", _cols(_ENV4, ("dynamo", 100, 100, 100, 100), ("inverse_gt", 100, 54, 70, 11),
                            ("dynamo_gt", 97, 29, 94, 86)), relative_to="dynamo"),
@@ -154,8 +160,8 @@ def get_table(number: int) -> Table:
 # ---- budgets --------------------------------------------------------------------------------------------------
 # --scale mini: a 2-core CPU. PLACEHOLDERS until the lead's calibration (issue 5) sets the final numbers.
 MINI_BUDGETS: dict = {
-    "image_size": {"pusht": 64, "toy": 64, "blockpush": 96},        # px, square
-    "episodes": {"pusht": 100, "toy": 120, "blockpush": 100},       # expert demonstrations collected (seed 0)
+    "image_size": {"pusht": 64, "toy": 64, "toy_robot": 64, "blockpush": 96},        # px, square
+    "episodes": {"pusht": 100, "toy": 120, "toy_robot": 120, "blockpush": 100},       # expert demonstrations collected (seed 0)
     "pretrain_images": 18_000,     # encoder images seen per method = steps x batch x window x views
     "frames_per_step": 60,         # batch = frames_per_step // (window x views)  (DynaMo 12 x 5 -> 300 steps)
     "ckpt_every": 100,             # pretraining checkpoints (a killed run resumes from the last one)
@@ -170,7 +176,7 @@ MINI_BUDGETS: dict = {
         "diffusion": dict(steps=3000, n_layer=4, n_emb=128, lr=1e-3),
         "knn": dict(),
     },
-    "eval_episodes": {"pusht": 20, "toy": 20, "blockpush": 10},
+    "eval_episodes": {"pusht": 20, "toy": 20, "toy_robot": 20, "blockpush": 10},
     "eval_workers": 1,
     "eval_max_steps": None,        # None: the env's own step limit (Push-T 300, toy 80, blockpush 350)
     "eval_device": "cpu",          # rollout workers' encoder device ("auto": the run's --device)
@@ -178,8 +184,8 @@ MINI_BUDGETS: dict = {
 
 # --scale paper: the paper's settings, for a GPU (appendix B: Tables 7-13; 100 rollouts per evaluation).
 PAPER_BUDGETS: dict = {
-    "image_size": {"pusht": 224, "toy": 224, "blockpush": 224},
-    "episodes": {"pusht": 206, "toy": 1000, "blockpush": 1000},
+    "image_size": {"pusht": 224, "toy": 224, "toy_robot": 224, "blockpush": 224},
+    "episodes": {"pusht": 206, "toy": 1000, "toy_robot": 1000, "blockpush": 1000},
     "pretrain_images": None,       # None: epochs from the preset (DynaMo 40) and each method's DEFAULTS (200 / 400)
     "frames_per_step": None,
     "ckpt_every": 500,
@@ -189,12 +195,15 @@ PAPER_BUDGETS: dict = {
     "pretrain_overrides": {},
     "policy": "vqbet",
     "policy_overrides": {
-        "vqbet": {"pusht": dict(epochs=5000), "blockpush": dict(epochs=300), "toy": dict(epochs=300)},
-        "diffusion": {"pusht": dict(epochs=2000), "blockpush": dict(epochs=2000), "toy": dict(epochs=2000)},
-        "mlp": {"pusht": dict(epochs=2000), "blockpush": dict(epochs=2000), "toy": dict(epochs=2000)},
+        "vqbet": {"pusht": dict(epochs=5000), "blockpush": dict(epochs=300), "toy": dict(epochs=300),
+                  "toy_robot": dict(epochs=300)},
+        "diffusion": {"pusht": dict(epochs=2000), "blockpush": dict(epochs=2000), "toy": dict(epochs=2000),
+                      "toy_robot": dict(epochs=2000)},
+        "mlp": {"pusht": dict(epochs=2000), "blockpush": dict(epochs=2000), "toy": dict(epochs=2000),
+                "toy_robot": dict(epochs=2000)},
         "knn": {},
     },
-    "eval_episodes": {"pusht": 100, "toy": 100, "blockpush": 100},
+    "eval_episodes": {"pusht": 100, "toy": 100, "toy_robot": 100, "blockpush": 100},
     "eval_workers": 8,
     "eval_max_steps": None,
     "eval_device": "auto",
