@@ -88,6 +88,7 @@ def train_and_compare(store, tmp_path, method, steps=12, **overrides):
     log = [json.loads(l) for l in (tmp_path / f"run_{method}" / "log.jsonl").read_text().splitlines()]
     assert len(log) == steps and all(math.isfinite(r["loss"]) for r in log)
     assert all("embed_std" in r and r["embed_std"] > 1e-4 for r in log)
+    assert all(math.isfinite(r["grad_norm"]) and r["grad_norm"] > 0 for r in log)    # logged with or without clipping
     assert (tmp_path / f"run_{method}" / "encoder.safetensors").is_file()
     return before, after, tr
 

@@ -258,8 +258,9 @@ class Trainer:
                 )
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
-            gnorm = torch.nn.utils.clip_grad_norm_([p for p in self.objective.parameters() if p.requires_grad], cfg.grad_clip) \
-                if cfg.grad_clip else torch.tensor(0.0)
+            # the gradient's total norm (logged), clipped to grad_clip when that is set (0: no clipping)
+            gnorm = torch.nn.utils.clip_grad_norm_([p for p in self.objective.parameters() if p.requires_grad],
+                                                   cfg.grad_clip if cfg.grad_clip else float("inf"))
             self.opt.step()
             self.step += 1
             self.objective.on_step(self.step, self.total_steps)
