@@ -196,3 +196,13 @@ def test_table5_runs_in_the_robot_toy_world_by_default(tmp_path):
     assert not (tmp_path / "r" / "data").exists()                            # nothing was run
     cfg, _ = R.pretrain_config(R.REPS["dynamo"], "toy_robot", 0, R.budget("mini"), n_views=1, action_dim=2)
     assert cfg.dyn_center and cfg.method == "dynamo"                         # the toy preset, as on "toy"
+
+
+def test_centred_dynamo_row_differs_from_the_faithful_one_by_its_switch_only():
+    b = R.budget("mini")
+    faithful, _ = R.pretrain_config(R.REPS["dynamo"], "pusht", 0, b, n_views=1, action_dim=2)
+    centred, _ = R.pretrain_config(R.REPS["dynamo_center"], "pusht", 0, b, n_views=1, action_dim=2)
+    assert not faithful.dyn_center and centred.dyn_center            # the paper's Push-T preset is faithful
+    a, c = faithful.to_dict(), centred.to_dict()
+    assert {k for k in a if a[k] != c[k]} == {"dyn_center"}
+    assert "dynamo_center" in R.TABLES[1].rows and "dynamo_center" not in R.TABLES[1].paper

@@ -18,8 +18,13 @@ benchmarks/baselines_throughput.py): the window for DynaMo, RPT and the ground-t
 2 augmented views for BYOL, BYOL-T and MoCo-v3, 3 for TCN (anchor, positive, negative), 1 for MAE. The batch is
 ``frames_per_step // (images per sample x views)`` (DynaMo 12 windows x 5; BYOL / MoCo 30 x 2; TCN 20 x 3; MAE 60)
 and ``steps = ceil(pretrain_images / (batch x images per sample x views))``, so every method also takes about the
-same number of optimiser steps. EMA target encoders (BYOL, MoCo) run on top, without gradients. The numbers in
-:data:`MINI_BUDGETS` are placeholders until the lead's calibration sets them.
+same number of optimiser steps. EMA target encoders (BYOL, MoCo) run on top, without gradients.
+
+Calibration of :data:`MINI_BUDGETS` (2 cores, 64 px, measured in the Table 1 run of issue 5): collecting 100 Push-T
+demos takes 72 s; a pretraining of 18,000 encoder images 3-5 min (ResNet18, bf16; BYOL / MoCo pay for their EMA
+target and augmentations); a probe 25 s; an MLP policy of 2,000 steps about 1 min; 10 Push-T rollouts of 300 steps
+about 1 min with 2 workers. A Table 1 cell is so about 7 min, and the 8 rows this machine can fill (no weights
+files) take about 1 h with ``--share-pretraining`` and 3 seeds, 2.5 h with 3 pretraining seeds.
 """
 
 from __future__ import annotations
@@ -68,6 +73,7 @@ class Rep:
     ablation: str | None = None    # dynamo.config.ABLATIONS key
     weights: str | None = None     # kind == weights: which file (imagenet | r3m | vc1 | mvp); ssl: init from it
     min_views: int = 1             # TCN-MV needs several cameras
+    overrides: tuple = ()          # (field, value) pairs of PretrainConfig set for this row only
 
 
 REPS: dict[str, Rep] = {r.name: r for r in [
@@ -84,6 +90,9 @@ REPS: dict[str, Rep] = {r.name: r for r in [
     Rep("tcn_sv", "TCN-SV", "ssl", "tcn_sv"),
     Rep("mae", "MAE", "ssl", "mae"),
     Rep("dynamo", "DynaMo", "ssl", "dynamo"),
+    # not in the paper: DynaMo with ŝ and s* centred on the targets' batch mean (README "Findings"), beside the
+    # faithful row so that the effect of the one switch is measured on the same data and budget
+    Rep("dynamo_center", "DynaMo + dyn_center (not in the paper)", "ssl", "dynamo", overrides=(("dyn_center", True),)),
     # Table 4
     Rep("dynamo_ft", "DynaMo (ImageNet fine-tuned)", "ssl", "dynamo", weights="imagenet"),
     # Table 5
@@ -111,7 +120,8 @@ class Table:
     default_envs: tuple[str, ...] = ("pusht",)
 
 
-_T1_ROWS = ("random", "imagenet", "r3m", "vc1", "mvp", "byol", "byol_t", "moco", "rpt", "tcn_mv", "tcn_sv", "mae", "dynamo")
+_T1_ROWS = ("random", "imagenet", "r3m", "vc1", "mvp", "byol", "byol_t", "moco", "rpt", "tcn_mv", "tcn_sv", "mae", "dynamo",
+            "dynamo_center")
 
 
 def _cols(keys, *rows):
@@ -158,7 +168,7 @@ def get_table(number: int) -> Table:
 
 
 # ---- budgets --------------------------------------------------------------------------------------------------
-# --scale mini: a 2-core CPU. PLACEHOLDERS until the lead's calibration (issue 5) sets the final numbers.
+# --scale mini: a 2-core CPU (the calibration is in the module doc).
 MINI_BUDGETS: dict = {
     "image_size": {"pusht": 64, "toy": 64, "toy_robot": 64, "blockpush": 96},        # px, square
     "episodes": {"pusht": 100, "toy": 120, "toy_robot": 120, "blockpush": 100},       # expert demonstrations collected (seed 0)
@@ -171,13 +181,13 @@ MINI_BUDGETS: dict = {
     "pretrain_overrides": {},      # any PretrainConfig field for every method (e.g. {"lr": 3e-4})
     "policy": "mlp",               # Tables 1, 4-6 policy class (the paper: VQ-BeT)
     "policy_overrides": {          # per policy class: PolicyConfig fields (after the env preset)
-        "mlp": dict(obs_horizon=2, pred_horizon=8, action_horizon=4, input_noise=0.05, lr=3e-4, steps=3000),
+        "mlp": dict(obs_horizon=2, pred_horizon=8, action_horizon=4, input_noise=0.05, lr=3e-4, steps=2000),
         "vqbet": dict(steps=3000, batch_size=256),
         "diffusion": dict(steps=3000, n_layer=4, n_emb=128, lr=1e-3),
         "knn": dict(),
     },
-    "eval_episodes": {"pusht": 20, "toy": 20, "toy_robot": 20, "blockpush": 10},
-    "eval_workers": 1,
+    "eval_episodes": {"pusht": 10, "toy": 20, "toy_robot": 20, "blockpush": 10},
+    "eval_workers": 2,
     "eval_max_steps": None,        # None: the env's own step limit (Push-T 300, toy 80, blockpush 350)
     "eval_device": "cpu",          # rollout workers' encoder device ("auto": the run's --device)
 }
@@ -271,6 +281,7 @@ def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action
             overrides.update(lr=1e-5, fd_dropout=0.0, schedule="cosine")
         overrides["init"] = f"{rep.weights}:{path}"
     overrides.update(b.get("pretrain_overrides") or {})
+    overrides.update(dict(rep.overrides))
     if rep.weights:                          # ImageNet weights are a torchvision ResNet18
         overrides.update(arch="resnet18", arch_kwargs={})
     overrides.update(seed=int(seed), ckpt_every=int(b["ckpt_every"]))
