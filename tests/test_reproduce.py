@@ -206,3 +206,15 @@ def test_centred_dynamo_row_differs_from_the_faithful_one_by_its_switch_only():
     a, c = faithful.to_dict(), centred.to_dict()
     assert {k for k in a if a[k] != c[k]} == {"dyn_center"}
     assert "dynamo_center" in R.TABLES[1].rows and "dynamo_center" not in R.TABLES[1].paper
+
+
+def test_shared_pretraining_pretrains_once_and_says_so(tmp_path):
+    out = tmp_path / "shared"
+    res = reproduce(1, envs=["toy"], seeds=2, out=out, methods=["dynamo"], budget_overrides=TINY,
+                    share_pretraining=True, progress=False, say=lambda *_: None)
+    assert res["failed"] == 0
+    assert len(list((out / "runs" / "toy32px-6ep").iterdir())) == 1          # one pretraining for both seeds
+    rec = next(r for r in res["records"] if r["row"] == "dynamo")
+    assert len(rec["values"]) == 2 and len(rec["probe_r2"]) == 1             # 2 policy seeds, 1 representation
+    assert len(list((out / "policies" / "toy32px-6ep").iterdir())) == 2
+    assert "Pretraining shared" in (out / "table.md").read_text()

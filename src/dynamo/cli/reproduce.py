@@ -371,7 +371,7 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
     except KeyboardInterrupt:
         interrupted = True
         say("[reproduce] interrupted: writing the report from what has finished; rerun the same command to continue")
-    result = _write_outputs(out, tab, scale, cells, envs, b, budgets, proprio, device)
+    result = _write_outputs(out, tab, scale, cells, envs, b, budgets, proprio, device, share_pretraining)
     if interrupted:
         raise KeyboardInterrupt
     result.update(stages=len(runner.stages), **{f"stages_{k}": v for k, v in runner.counts.items()})
@@ -440,7 +440,7 @@ def _cell_error(c: Cell) -> str | None:
     return None
 
 
-def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, device) -> dict:
+def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, device, share_pretraining=False) -> dict:
     import numpy as np
 
     from dynamo import reproduce as R
@@ -454,7 +454,7 @@ def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, devi
     for (row, column), cs in groups.items():
         env, pol = cs[0].env, cs[0].policy
         metric = R.ENV_METRIC[env]
-        values, r2, br2, bknn, statuses = [], [], [], [], []
+        values, r2, br2, bknn, statuses, probed = [], [], [], [], [], set()
         for c in sorted(cs, key=lambda c: c.seed):
             if c.status != "ok":
                 statuses.append(c.status)
@@ -465,7 +465,8 @@ def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, devi
                 failed += 1
                 statuses.append(err)
             pr = _read_json(c.probe.done) if c.probe is not None and c.probe.finished() else None
-            if pr:
+            if pr and c.probe.done not in probed:          # one value per representation (shared pretraining: 1)
+                probed.add(c.probe.done)
                 r2.append(pr["linear_r2_mean"])
                 bd = R.BLOCK_DIMS[env]
                 br2.append(float(np.mean([pr["linear_r2"][i] for i in bd])))
@@ -495,6 +496,9 @@ def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, devi
         "error of the 20 nearest training frames in embedding space / that of 20 random frames (0 = exact, 1 = blind). "
         "table.csv also has the R² mean over all state dims.",
     ]
+    if share_pretraining:
+        notes.append("Pretraining shared (--share-pretraining): each representation is pretrained once (seed 0), so "
+                     "the probe columns are one run; the seeds vary the policy's training and the evaluation episodes.")
     for env, per in budgets.items():
         parts = []
         for row, s in per.items():
