@@ -210,11 +210,14 @@ def test_centred_dynamo_row_differs_from_the_faithful_one_by_its_switch_only():
 
 def test_shared_pretraining_pretrains_once_and_says_so(tmp_path):
     out = tmp_path / "shared"
-    res = reproduce(1, envs=["toy"], seeds=2, out=out, methods=["dynamo"], budget_overrides=TINY,
+    res = reproduce(1, envs=["toy"], seeds=2, out=out, methods=["dynamo", "state"], budget_overrides=TINY,
                     share_pretraining=True, progress=False, say=lambda *_: None)
     assert res["failed"] == 0
     assert len(list((out / "runs" / "toy32px-6ep").iterdir())) == 1          # one pretraining for both seeds
     rec = next(r for r in res["records"] if r["row"] == "dynamo")
     assert len(rec["values"]) == 2 and len(rec["probe_r2"]) == 1             # 2 policy seeds, 1 representation
-    assert len(list((out / "policies" / "toy32px-6ep").iterdir())) == 2
+    assert len(list((out / "policies" / "toy32px-6ep").iterdir())) == 4      # dynamo and state, 2 seeds each
+    state = next(r for r in res["records"] if r["row"] == "state")          # the ground-truth-state reference row
+    assert len(state["values"]) == 2 and state["probe_r2"] == [] and state["status"] == "ok"
+    assert json.loads(next((out / "policies" / "toy32px-6ep").glob("state-*/policy.json")).read_text())["encoder"] == "state"
     assert "Pretraining shared" in (out / "table.md").read_text()

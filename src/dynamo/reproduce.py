@@ -68,7 +68,7 @@ class Rep:
 
     name: str                      # row key (``--methods``)
     label: str                     # as printed in the paper
-    kind: str                      # random | weights (a published file) | ssl (pretrained here on the demos)
+    kind: str                      # random | weights (a published file) | ssl (pretrained here on the demos) | state
     method: str = "dynamo"         # PretrainConfig.method for kind == ssl
     ablation: str | None = None    # dynamo.config.ABLATIONS key
     weights: str | None = None     # kind == weights: which file (imagenet | r3m | vc1 | mvp); ssl: init from it
@@ -93,6 +93,9 @@ REPS: dict[str, Rep] = {r.name: r for r in [
     # not in the paper: DynaMo with ŝ and s* centred on the targets' batch mean (README "Findings"), beside the
     # faithful row so that the effect of the one switch is measured on the same data and budget
     Rep("dynamo_center", "DynaMo + dyn_center (not in the paper)", "ssl", "dynamo", overrides=(("dyn_center", True),)),
+    # not in the paper: the same policy on the simulator's ground-truth state, what the policy recipe reaches at this
+    # budget when the representation is perfect (no probe: the state reads itself)
+    Rep("state", "Ground-truth state (not in the paper)", "state"),
     # Table 4
     Rep("dynamo_ft", "DynaMo (ImageNet fine-tuned)", "ssl", "dynamo", weights="imagenet"),
     # Table 5
@@ -121,7 +124,7 @@ class Table:
 
 
 _T1_ROWS = ("random", "imagenet", "r3m", "vc1", "mvp", "byol", "byol_t", "moco", "rpt", "tcn_mv", "tcn_sv", "mae", "dynamo",
-            "dynamo_center")
+            "dynamo_center", "state")
 
 
 def _cols(keys, *rows):

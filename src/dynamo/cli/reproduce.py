@@ -317,7 +317,9 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                         cell.status = weights_status(rep.weights)
                         continue
                     deps = [collect_st]
-                    if rep.kind == "random":
+                    if rep.kind == "state":
+                        cell.spec, key = "state", "state"
+                    elif rep.kind == "random":
                         cell.spec, key = f"random:{pseed}", f"random-s{pseed}"
                     elif rep.kind == "weights":
                         path = weights[rep.weights]
@@ -345,9 +347,10 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                                                  rep.method, [collect_st],
                                                  units=split["images"] * px if "images" in split else None))]
                     ppath = out / "probes" / data.name / f"{key}.json"
-                    cell.probe = runner.add(Stage("probe", f"probe {env}/{row} seed {pseed}", ppath,
-                                                  functools.partial(_probe, cell.spec, data, device, ppath), "", deps,
-                                                  units=n_eps * px))
+                    if rep.kind != "state":
+                        cell.probe = runner.add(Stage("probe", f"probe {env}/{row} seed {pseed}", ppath,
+                                                      functools.partial(_probe, cell.spec, data, device, ppath), "",
+                                                      deps, units=n_eps * px))
                     po = R.policy_overrides(b, pol, env, seed, proprio)
                     pdir = out / "policies" / data.name / f"{key}-{pol}-s{seed}-{_short_hash([po, R.POLICY_PRESET[env]])}"
                     pst = runner.add(Stage("policy", f"{pol} policy on {env}/{row} seed {seed}", pdir / "policy.json",
