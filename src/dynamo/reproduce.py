@@ -23,8 +23,9 @@ same number of optimiser steps. EMA target encoders (BYOL, MoCo) run on top, wit
 Calibration of :data:`MINI_BUDGETS` (2 cores, 64 px, measured in the Table 1 run of issue 5): collecting 100 Push-T
 demos takes 72 s; a pretraining of 18,000 encoder images 3-5 min (ResNet18, bf16; BYOL / MoCo pay for their EMA
 target and augmentations); a probe 25 s; an MLP policy of 2,000 steps about 1 min; 10 Push-T rollouts of 300 steps
-about 1 min with 2 workers. A Table 1 cell is so about 7 min, and the 8 rows this machine can fill (no weights
-files) take about 1 h with ``--share-pretraining`` and 3 seeds, 2.5 h with 3 pretraining seeds.
+about 1 min with 2 workers. A Table 1 cell is so about 7 min, and the 10 rows this machine can fill (no weights
+files; the state row costs seconds) took 70 min with ``--share-pretraining`` and 3 seeds (``--policy knn``: 25 min
+more); 3 pretraining seeds would take about 2.5 h. Table 5 on toy_robot, 1 seed: 34 min.
 """
 
 from __future__ import annotations
