@@ -124,8 +124,8 @@ class Table:
     default_envs: tuple[str, ...] = ("pusht",)
 
 
-_T1_ROWS = ("random", "imagenet", "r3m", "vc1", "mvp", "byol", "byol_t", "moco", "rpt", "tcn_mv", "tcn_sv", "mae", "dynamo",
-            "dynamo_center", "state")
+_T1_ROWS = ("random", "imagenet", "r3m", "vc1", "mvp", "byol", "byol_t", "moco", "rpt", "tcn_mv", "tcn_sv", "mae",
+            "dynamo", "dynamo_center", "state")
 
 
 def _cols(keys, *rows):
@@ -174,8 +174,8 @@ def get_table(number: int) -> Table:
 # ---- budgets --------------------------------------------------------------------------------------------------
 # --scale mini: a 2-core CPU (the calibration is in the module doc).
 MINI_BUDGETS: dict = {
-    "image_size": {"pusht": 64, "toy": 64, "toy_robot": 64, "blockpush": 96},        # px, square
-    "episodes": {"pusht": 100, "toy": 120, "toy_robot": 120, "blockpush": 100},       # expert demonstrations collected (seed 0)
+    "image_size": {"pusht": 64, "toy": 64, "toy_robot": 64, "blockpush": 96},     # px, square
+    "episodes": {"pusht": 100, "toy": 120, "toy_robot": 120, "blockpush": 100},   # expert demos collected (seed 0)
     "pretrain_images": 18_000,     # encoder images seen per method = steps x batch x window x views
     "frames_per_step": 60,         # batch = frames_per_step // (window x views)  (DynaMo 12 x 5 -> 300 steps)
     "ckpt_every": 100,             # pretraining checkpoints (a killed run resumes from the last one)
