@@ -20,11 +20,12 @@ def tiny_cfg(ablation=None, **kw):
 def test_covariance_loss_by_hand():
     S = torch.tensor([[1.0, 2.0], [3.0, 1.0], [2.0, 0.0]])
     # centred: [[-1, 1], [1, 0], [0, -1]] -> Cov = [[1, -0.5], [-0.5, 1]]; off-diagonal squares 0.5; / d = 0.25
-    assert covariance_loss(S).item() == pytest.approx(0.25)
+    assert covariance_loss(S, "paper").item() == pytest.approx(0.25)
+    assert covariance_loss(S).item() == pytest.approx(0.5 / 2)          # default: mean over the 2 off-diagonals
     X = torch.randn(7, 3, generator=torch.Generator().manual_seed(0)).double()
     C = np.cov(X.numpy(), rowvar=False)
     off = sum(C[i, j] ** 2 for i in range(3) for j in range(3) if i != j)
-    assert covariance_loss(X).item() == pytest.approx(off / 3, rel=1e-5)
+    assert covariance_loss(X, "paper").item() == pytest.approx(off / 3, rel=1e-5)
     assert covariance_loss(X, "offdiag_mean").item() == pytest.approx(off / 6, rel=1e-5)
 
 
@@ -54,9 +55,9 @@ def test_forward_matches_equation_1(center):
             assert torch.allclose(q_out[:, t + 1], z_t)
             cos = torch.nn.functional.cosine_similarity(s_hat - mu, s[:, t + 1] - mu, dim=-1)
             total_dyn.append(1 - cos)
-        covs.append(covariance_loss(s.reshape(-1, s.shape[-1])))
+        covs.append(s.reshape(-1, s.shape[-1]))
     dyn = torch.cat(total_dyn).mean()
-    cov = torch.stack(covs).mean()
+    cov = covariance_loss(torch.cat(covs))                                      # one Cov over both views' frames
     assert out["dyn"].item() == pytest.approx(dyn.item(), abs=1e-5)
     assert out["loss"].item() == pytest.approx((dyn + 0.04 * cov).item(), abs=1e-5)
 
@@ -130,3 +131,41 @@ def test_ema_mode_trains_the_inverse_model_and_moves_the_target():
         m.on_step(step + 1, 10)
     assert any(not torch.equal(a, b) for a, b in zip(inv0, m.inverse_dynamics.parameters()))
     assert any(not torch.equal(a, b) for a, b in zip(tgt0, m.target_encoder.parameters()))
+
+
+@pytest.mark.parametrize("cov_views", ["joint", "per_view"])
+def test_segments_equal_encoding_each_window_separately(cov_views):
+    """Frame reuse: encoding each frame of a segment once and training on all of its windows gives the loss and
+    the gradients of encoding every (valid) window separately (an encoder without batch statistics: eval mode)."""
+    torch.manual_seed(0)
+    m = DynaMo(tiny_cfg(cov_views=cov_views), n_views=2).eval()
+    S, L, h = 3, 7, 3
+    frames = torch.randint(0, 255, (S, L, 2, 3, 16, 16), dtype=torch.uint8)
+    valid = torch.ones(S, L - h + 1, dtype=torch.bool)
+    valid[2, 3:] = False                                      # the last segment runs past its episode's end
+    out = m({"frames": frames, "valid": valid})
+    out["loss"].backward()
+    g_seg = [p.grad.clone() for p in m.parameters()]
+    m.zero_grad()
+    wins = torch.stack([frames[i, j:j + h] for i in range(S) for j in range(L - h + 1) if valid[i, j]])
+    ref = m({"frames": wins})                                 # (11 windows, h, V, ...): today's one-window samples
+    ref["loss"].backward()
+    assert out["loss"].item() == pytest.approx(ref["loss"].item(), abs=1e-6)
+    assert out["cov"].item() == pytest.approx(ref["cov"].item(), rel=1e-5)
+    for g, p in zip(g_seg, m.parameters()):
+        assert torch.allclose(g, p.grad, atol=1e-6, rtol=1e-4)
+
+
+def test_cov_default_is_the_public_implementations():
+    """Every paper preset: mean over the d(d-1) off-diagonal entries, one Cov over the frames of all views."""
+    torch.manual_seed(0)
+    m = DynaMo(tiny_cfg(), n_views=2).eval()
+    frames = torch.randint(0, 255, (2, 3, 2, 3, 16, 16), dtype=torch.uint8)
+    s = m.encode_frames(frames).float()                       # (B, h, V, d)
+    assert m.cfg.cov_norm == "offdiag_mean" and m.cfg.cov_views == "joint"
+    C = torch.cov(s.reshape(-1, s.shape[-1]).T)               # all frames of all views together, as torch.cov
+    d = C.shape[0]
+    expect = (C.pow(2).sum() - C.diagonal().pow(2).sum()) / (d * (d - 1))
+    assert m({"frames": frames})["cov"].item() == pytest.approx(expect.item(), rel=1e-5)
+    paper = tiny_cfg(cov_norm="paper", cov_views="per_view")
+    assert (paper.cov_norm, paper.cov_views) == ("paper", "per_view")

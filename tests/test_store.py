@@ -94,6 +94,31 @@ def test_windows_cover_last_frame_and_split_by_episode(tmp_path):
     assert b["frames"].shape == (4, 3, 1, 3, 8, 8) and b["action"].shape == (4, 3, 2)
     # every window stays in one episode
     ends = s.episode_ends
-    for st in wb.batch(1):
+    for st in wb.starts[wb.batch(1)]:
         e = np.searchsorted(ends, st, side="right")
         assert st + 3 <= ends[e]
+
+
+def test_segments_cover_every_window_once_per_epoch(tmp_path):
+    """Segments of L frames tile each episode's windows: one epoch trains on every window exactly once, windows
+    past an episode's end are marked invalid, and L = W gives exactly the one-window sampler."""
+    from dynamo.data.store import write_store
+
+    rng = np.random.default_rng(0)
+    lens = [9, 4, 15, 6]
+    eps = [{"frames": rng.integers(0, 255, (n, 1, 8, 8, 3), dtype=np.uint8), "state": np.zeros((n, 1), np.float32),
+            "action": np.arange(n, dtype=np.float32)[:, None]} for n in lens]
+    s = write_store(tmp_path / "seg", iter(eps))
+    W, L = 3, 6
+    wb = WindowBatches(s, np.arange(4), W, batch_size=8, seed=0, segment=L)
+    assert wb.segments_per_step == 2                          # 8 windows / 4 per segment
+    seen = []
+    for step in range(wb.steps_per_epoch):
+        b = wb.load(wb.batch(step))
+        assert b["frames"].shape == (2, L, 1, 3, 8, 8) and b["valid"].shape == (2, L - W + 1)
+        for st, ok in zip(wb.starts[wb.batch(step)], b["valid"].numpy()):
+            seen += [int(st) + j for j in np.flatnonzero(ok)]
+    assert sorted(seen) == window_starts(s, np.arange(4), W).tolist()   # every window once
+    one = WindowBatches(s, np.arange(4), W, batch_size=4, seed=0)
+    assert one.segment == W and "valid" not in one.load(one.batch(0))
+    assert one.starts.tolist() == window_starts(s, np.arange(4), W).tolist()

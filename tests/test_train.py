@@ -28,8 +28,9 @@ def _weights(run):
     return load_file(str(run / "encoder.safetensors"))
 
 
-def test_resume_equals_uninterrupted_run(toy_store, tmp_path):
-    c = cfg(steps=6, ckpt_every=3, fd_dropout=0.3)     # dropout: the RNG state must be restored too
+@pytest.mark.parametrize("segment_len", [None, 7])
+def test_resume_equals_uninterrupted_run(toy_store, tmp_path, segment_len):
+    c = cfg(steps=6, ckpt_every=3, fd_dropout=0.3, segment_len=segment_len)  # dropout: the RNG state must be restored too
     pretrain(c, toy_store.path, tmp_path / "full", progress=False)
 
     t = Trainer(c, toy_store.path, tmp_path / "cut", progress=False)
@@ -48,6 +49,8 @@ def test_resume_equals_uninterrupted_run(toy_store, tmp_path):
     pretrain(c, toy_store.path, tmp_path / "cut", resume=True, progress=False)
     a, b = _weights(tmp_path / "full"), _weights(tmp_path / "cut")
     assert a.keys() == b.keys()
+    if segment_len:   # 8 windows a step = 2 segments of 7 frames (5 windows each), each frame encoded once
+        assert t.windows.segments_per_step == 2 and t.windows.segment == 7
     for k in a:
         assert torch.equal(a[k], b[k]), k
 

@@ -33,7 +33,12 @@ class PretrainConfig:
     n_head: int = 6
     n_embd: int = 120
     cov_coef: float = 0.04            # lambda
-    cov_norm: str = "paper"           # paper: (1/d) sum_{i!=j} C_ij^2 | offdiag_mean: mean over off-diagonal entries (public code)
+    cov_norm: str = "offdiag_mean"    # offdiag_mean: mean of C_ij^2 over the d(d-1) off-diagonal entries (the public
+                                      # implementation that produced the paper's numbers) | paper: (1/d) sum_{i!=j} C_ij^2
+                                      # (Eq. 1 as printed, VICReg's; 511x stronger at d = 512, collapses directions)
+    cov_views: str = "joint"          # joint: one Cov over the frames of all views (public code) | per_view: mean over views
+    segment_len: int | None = None    # L: frames per sample, each encoded once; its L - h + 1 windows all train
+                                      # (None: L = obs_context, one window per sample). batch_size counts windows.
     dyn_center: bool = False          # not in the paper: centre s^ and s* on the batch mean of sg(s*) before the cosine
                                       # (removes the shared-offset shortcut that collapses directions at small budgets)
 
@@ -159,4 +164,10 @@ def make_config(preset: str = "pusht", overrides: dict | None = None, ablation: 
     cfg = PretrainConfig.from_dict(d)
     if cfg.obs_context < 2 and cfg.method.startswith("dynamo"):
         raise DynamoError("obs_context must be >= 2: the dynamics objective needs at least two frames")
+    if cfg.segment_len is not None and (not isinstance(cfg.segment_len, int) or cfg.segment_len < cfg.obs_context):
+        raise DynamoError(f"segment_len must be an integer >= obs_context ({cfg.obs_context}), got {cfg.segment_len!r}")
+    if cfg.cov_norm not in ("offdiag_mean", "paper"):
+        raise DynamoError(f"cov_norm must be offdiag_mean or paper, got {cfg.cov_norm!r}")
+    if cfg.cov_views not in ("joint", "per_view"):
+        raise DynamoError(f"cov_views must be joint or per_view, got {cfg.cov_views!r}")
     return cfg

@@ -3,7 +3,13 @@
 A window of length W starting at global step i covers steps [i, i+W) of one episode; every start with
 i + W <= episode end is valid, so the last window of each episode is included.
 Batches are a pure function of (seed, step): epoch e = step // steps_per_epoch draws a permutation of all
-windows from ``default_rng([seed, e])``. A resumed run therefore sees exactly the batches it would have seen.
+samples from ``default_rng([seed, e])``. A resumed run therefore sees exactly the batches it would have seen.
+
+Segments (frame reuse): with ``segment`` L > W a sample is L consecutive frames of one episode, and its
+L - W + 1 windows are all trained on while each frame is encoded once. Each episode's windows are tiled by
+segments starting every L - W + 1 steps, so an epoch is still every window exactly once; the last segment of an
+episode may reach past its end (its frames there repeat the episode's last frame) and the windows that do are
+marked invalid (``valid``). L = W is exactly one window per sample.
 """
 
 from __future__ import annotations
@@ -38,46 +44,76 @@ def window_starts(store: EpisodeStore, episodes: np.ndarray, window: int) -> np.
 
 
 class WindowBatches:
-    """Deterministic batches of windows: ``batch(step) -> (B,) start indices``; ``load(starts) -> dict``.
+    """Deterministic batches: ``batch(step) -> (S,) sample ids``; ``load(ids) -> dict`` of frames and arrays.
 
+    A sample is a segment of ``segment`` (default: ``window``) consecutive frames holding
+    ``segment - window + 1`` windows; a step takes ``batch_size`` windows' worth of segments
+    (``segments_per_step``, at least one per DDP process).
     Frames are read lazily from the store, or held in RAM once when they fit in ``cache_bytes``
     (the training split of a small dataset: a speed-up only, results are identical).
     ``rank``/``world`` give each DDP process its own slice of the same global batch.
     """
 
     def __init__(self, store: EpisodeStore, episodes: np.ndarray, window: int, batch_size: int, seed: int,
-                 rank: int = 0, world: int = 1, cache_bytes: float = 4e9, keys=("action", "state")):
-        self.store, self.window, self.batch_size, self.seed = store, window, batch_size, seed
+                 rank: int = 0, world: int = 1, cache_bytes: float = 4e9, keys=("action", "state"),
+                 segment: int | None = None):
+        self.store, self.window, self.seed = store, window, seed
+        self.segment = int(segment or window)
+        if self.segment < window:
+            raise DynamoError(f"segment_len {self.segment} is shorter than the window ({window} frames)")
         self.rank, self.world = rank, world
-        self.starts = window_starts(store, episodes, window)
-        if len(self.starts) < batch_size:
-            raise DynamoError(f"{store.path}: only {len(self.starts)} windows of {window} frames, batch size is {batch_size}")
-        if batch_size % world:
-            raise DynamoError(f"batch size {batch_size} is not divisible by {world} processes")
-        self.steps_per_epoch = len(self.starts) // batch_size
+        starts = window_starts(store, episodes, window)                   # every window, for counting
+        self.n_windows = len(starts)
+        per = self.segment - window + 1                                    # windows per segment
+        seg, last = [], []
+        for e in episodes:
+            a, b = int(store.episode_starts[e]), int(store.episode_ends[e])
+            for st in range(a, b - window + 1, per):
+                seg.append(st)
+                last.append(b - 1)
+        self.starts = np.asarray(seg, dtype=np.int64)                      # segment starts
+        self.last = np.asarray(last, dtype=np.int64)                       # their episode's last frame
+        n = max(1, int(round(batch_size / per))) if per > 1 else int(batch_size)
+        self.batch_size = -(-n // world) * world if per > 1 else n         # segments per step
+        if len(self.starts) < self.batch_size:
+            raise DynamoError(f"{store.path}: only {len(self.starts)} samples of {self.segment} frames, "
+                              f"a step needs {self.batch_size}")
+        if self.batch_size % world:
+            raise DynamoError(f"batch size {self.batch_size} is not divisible by {world} processes")
+        self.steps_per_epoch = len(self.starts) // self.batch_size
         self.keys = [k for k in keys if k in store.data]
         self.arrays = {k: store.array(k) for k in self.keys}
         H, W = store.image_shape
         nbytes = store.n_steps * store.n_views * H * W * 3
         self.frames = store.frames(0, store.n_steps) if nbytes <= cache_bytes else None
 
+    @property
+    def segments_per_step(self) -> int:
+        return self.batch_size
+
     def batch(self, step: int) -> np.ndarray:
         epoch, i = divmod(step, self.steps_per_epoch)
         perm = np.random.default_rng([self.seed, epoch]).permutation(len(self.starts))
         idx = perm[i * self.batch_size:(i + 1) * self.batch_size]
         per = self.batch_size // self.world
-        return self.starts[idx[self.rank * per:(self.rank + 1) * per]]
+        return idx[self.rank * per:(self.rank + 1) * per]
 
-    def load(self, starts: np.ndarray) -> dict:
-        """{"frames": (B, W, V, 3, H, W) uint8 torch tensor (NHWC strides), "action"/"state": (B, W, k) float32}."""
+    def load(self, ids: np.ndarray) -> dict:
+        """{"frames": (S, L, V, 3, H, W) uint8 torch tensor (NHWC strides), "action"/"state": (S, L, k) float32,
+        and, when some window runs past its episode, "valid": (S, L - W + 1) bool}."""
         import torch
 
-        steps = starts[:, None] + np.arange(self.window)[None, :]          # (B, W)
+        starts, last = self.starts[ids], self.last[ids]
+        steps = np.minimum(starts[:, None] + np.arange(self.segment)[None, :], last[:, None])   # (S, L)
         if self.frames is not None:
-            fr = self.frames[steps]                                        # (B, W, V, H, W, 3)
+            fr = self.frames[steps]                                        # (S, L, V, H, W, 3)
         else:
             fr = self.store.frames_at(steps.reshape(-1)).reshape(*steps.shape, *self.store.frames(0, 1).shape[1:])
         out = {"frames": torch.from_numpy(np.ascontiguousarray(fr)).permute(0, 1, 2, 5, 3, 4)}
         for k in self.keys:
             out[k] = torch.from_numpy(self.arrays[k][steps])
+        if self.segment > self.window:
+            # window j of a segment covers frames start+j .. start+j+W-1; valid when that end is in the episode
+            out["valid"] = torch.from_numpy(starts[:, None] + np.arange(self.segment - self.window + 1)[None, :]
+                                            + self.window - 1 <= last[:, None])
         return out

@@ -25,7 +25,7 @@ import torch.nn as nn
 from dynamo import DynamoError
 from dynamo.encoders.resnet import build_encoder
 from dynamo.ssl.base import Objective, embedding_std
-from dynamo.ssl.dynamo import DynaMo, covariance_loss
+from dynamo.ssl.dynamo import DynaMo, covariance_reg
 from dynamo.ssl.heads import method_options
 from dynamo.ssl.transformer import CausalTransformer, TransformerConfig
 
@@ -78,12 +78,13 @@ class InverseGT(Objective):
         s_views = s.permute(0, 2, 1, 3).reshape(B * V, h, d)
         a_hat = self.inverse_dynamics(s_views)[:, 1:]         # (B V, h-1, da)
         l_act = (a_hat.float() - a.repeat_interleave(V, dim=0)).pow(2).mean()
-        l_cov = torch.stack([covariance_loss(s[:, :, v].reshape(B * h, d), self.cfg.cov_norm) for v in range(V)]).mean()
+        l_cov = covariance_reg(s, self.cfg)
         loss = l_act + self.cfg.cov_coef * l_cov
         return {"loss": loss, "action": l_act.detach(), "cov": l_cov.detach(), "embed_std": embedding_std(s)}
 
 
 class DynaMoGT(DynaMo):
+    segments = False         # its action head reads the actions of one window per sample
     def __init__(self, cfg, n_views: int, action_dim: int, opts: GTActionOptions):
         super().__init__(cfg, n_views=n_views)
         _need_actions("dynamo_gt", action_dim)
