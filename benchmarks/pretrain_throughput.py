@@ -3,6 +3,8 @@
 Prints three ratios (goals from the issues):
   dynamo_vs_encoder = DynaMo training frames/s / bare encoder forward+backward frames/s   (goal >= 0.9)
   loader_vs_train   = loader frames/s / DynaMo training frames/s                           (goal >= 10)
+                      lazy (zarr reads), ram (numpy gather) and device (frames held as one torch tensor on
+                      --device, gathered there: what the trainer uses on a GPU when they fit)
   windows_reuse_vs_per_window = windows/s trained with segments of --segment frames (each frame encoded once)
                       / windows/s with one window per sample (today's sampler), about the same windows per step
                       (goal >= 3 at L = 16, h = 5)
@@ -30,12 +32,18 @@ from dynamo.train import make_adamw
 from dynamo.utils import bf16_supported
 
 
-def timed(fn, iters):
+def timed(fn, iters, device="cpu"):
+    """Median seconds of fn() after one warm-up call; on CUDA each call is waited for (kernels are queued)."""
+    def sync():
+        if str(device).startswith("cuda"):
+            torch.cuda.synchronize()
     fn()  # warm-up
+    sync()
     ts = []
     for _ in range(iters):
         t = time.perf_counter()
         fn()
+        sync()
         ts.append(time.perf_counter() - t)
     return float(np.median(ts))
 
@@ -73,6 +81,10 @@ def main():
         opt = make_adamw(obj.parameters(), lr=1e-4)           # the trainer's optimiser
         wb = WindowBatches(store, np.arange(store.n_episodes), cfg.obs_context, args.windows, seed=0, cache_bytes=0)
         wb_ram = WindowBatches(store, np.arange(store.n_episodes), cfg.obs_context, args.windows, seed=0)
+        # frames held on the device: on CUDA when they fit (the trainer's rule), forced on the CPU
+        budget = None if device.startswith("cuda") else float("inf")
+        wb_dev = WindowBatches(store, np.arange(store.n_episodes), cfg.obs_context, args.windows, seed=0,
+                               device=device, device_frames=budget)
         batch = {k: v.to(device) for k, v in wb_ram.load(wb_ram.batch(0)).items()}
         frames = args.windows * cfg.obs_context
 
@@ -105,14 +117,19 @@ def main():
             step["i"] += 1
             wb_ram.load(wb_ram.batch(step["i"]))
 
-        t_enc = timed(encoder_step, args.iters)
-        t_dyn = timed(dynamo_step, args.iters)
+        def load_dev():
+            step["i"] += 1
+            wb_dev.load(wb_dev.batch(step["i"]))
+
+        t_enc = timed(encoder_step, args.iters, device)
+        t_dyn = timed(dynamo_step, args.iters, device)
         t_lazy = timed(load_lazy, args.iters * 3)
         t_ram = timed(load_ram, args.iters * 3)
+        t_dev = timed(load_dev, args.iters * 3, device)
 
         # frame reuse: segments of L frames, every window inside trained on, at about the same windows per step
         wb_seg = WindowBatches(store, np.arange(store.n_episodes), cfg.obs_context, args.reuse_windows, seed=0,
-                               segment=args.segment)
+                               segment=args.segment, device=device, device_frames=budget)
         seg = {k: v.to(device) for k, v in wb_seg.load(wb_seg.batch(0)).items()}
         n_seg_windows = int(seg["valid"].sum()) if "valid" in seg else len(seg["frames"])
         base = {k: v.to(device) for k, v in wb_ram.load(np.arange(args.reuse_windows) % len(wb_ram.starts)).items()}
@@ -126,19 +143,21 @@ def main():
                 opt.step()
             return fn
 
-        t_per_window = timed(step_on(base), args.iters)
-        t_reuse = timed(step_on(seg), args.iters)
+        t_per_window = timed(step_on(base), args.iters, device)
+        t_reuse = timed(step_on(seg), args.iters, device)
     h = cfg.obs_context
     epoch_windows = 0.9 * (args.epoch_frames - (h - 1) * args.epoch_episodes)
     res = {
         "device": device, "bf16": bf16, "threads": torch.get_num_threads(), "arch": args.arch,
+        "frames_on_device": wb_dev.on_device,
         "image_size": args.image_size, "frames_per_batch": frames,
         "encoder_fwd_bwd_fps": frames / t_enc, "dynamo_train_fps": frames / t_dyn,
-        "loader_lazy_fps": frames / t_lazy, "loader_ram_fps": frames / t_ram,
+        "loader_lazy_fps": frames / t_lazy, "loader_ram_fps": frames / t_ram, "loader_device_fps": frames / t_dev,
     }
     res["dynamo_vs_encoder"] = res["dynamo_train_fps"] / res["encoder_fwd_bwd_fps"]
     res["loader_vs_train_lazy"] = res["loader_lazy_fps"] / res["dynamo_train_fps"]
     res["loader_vs_train_ram"] = res["loader_ram_fps"] / res["dynamo_train_fps"]
+    res["loader_vs_train_device"] = res["loader_device_fps"] / res["dynamo_train_fps"]
     res.update(segment_len=args.segment, reuse_windows_per_step=n_seg_windows,
                reuse_frames_per_step=int(seg["frames"].shape[0] * seg["frames"].shape[1]),
                per_window_windows_per_s=args.reuse_windows / t_per_window, reuse_windows_per_s=n_seg_windows / t_reuse)

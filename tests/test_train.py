@@ -159,3 +159,143 @@ def test_collapse_guard_warns_when_directions_collapse(toy_store, tmp_path):
     logs.clear()
     Trainer(cfg(steps=2), toy_store.path, tmp_path / "ok", progress=False, log=logs.append).fit()
     assert not any("collapse" in m for m in logs)
+
+
+# ---- issue 12: time limit, device frames, channels_last, compile -------------------------------------------
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_time_limit_stops_resumably_and_resume_equals_uninterrupted(toy_store, tmp_path, channels_last):
+    """channels_last: the loaded AdamW moments take the weights' memory format (the fused step pairs elements by
+    memory position; with contiguous moments a resumed run diverged at its first step)."""
+    kw = dict(channels_last=True, arch_kwargs={"embed_dim": 16, "width": 8, "norm": "batch"}) if channels_last else {}
+    c = cfg(steps=6, ckpt_every=4, fd_dropout=0.3, segment_len=7, **kw)
+    pretrain(c, toy_store.path, tmp_path / "full", progress=False)
+    logs = []
+    for n in (1, 2):   # a limit of 0 s stops after the step in progress: twice, then a resume without a limit
+        last = pretrain(c, toy_store.path, tmp_path / "cut", resume=n > 1, progress=False, max_seconds=0,
+                        log=logs.append)
+        assert not last["finished"] and last["step"] == n and last["total_steps"] == 6
+        assert logs[-1] == f"stopped at step {n}/6 by the time limit; rerun with --resume to finish"
+        assert json.loads((tmp_path / "cut" / "ckpt" / "LATEST").read_text())["step"] == n
+        assert not (tmp_path / "cut" / "encoder.safetensors").exists()       # unfinished: no encoder
+        assert not list((tmp_path / "cut" / "ckpt").glob(".*tmp"))           # whole checkpoints only
+    last = pretrain(c, toy_store.path, tmp_path / "cut", resume=True, progress=False, log=logs.append)
+    assert last["finished"] and last["step"] == 6 and last["epochs_done"] == 6 / last["steps_per_epoch"]
+    a, b = _weights(tmp_path / "full"), _weights(tmp_path / "cut")
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    with pytest.raises(DynamoError, match="time limit must be >= 0"):
+        Trainer(c, toy_store.path, tmp_path / "x", progress=False, max_seconds=-1)
+
+
+def test_cli_time_limit_exit_0_and_resume(toy_store, tmp_path, capsys):
+    from dynamo.cli import main
+
+    args = ["pretrain", "--data", str(toy_store.path), "--preset", "pusht", "--steps", "3", "--arch", "small_cnn",
+            "--out", str(tmp_path / "r"), "--no-progress", "--set", 'arch_kwargs={"embed_dim": 16, "width": 8}',
+            "--set", "n_layer=1", "--set", "n_head=2", "--set", "n_embd=8", "--set", "batch_size=8"]
+    assert main(args + ["--time-limit", "0", "--json"]) == 0
+    out = capsys.readouterr().out
+    assert "stopped at step 1/3 by the time limit; rerun with --resume to finish" in out
+    assert "encoder written" not in out and json.loads(out.splitlines()[-1])["finished"] is False
+    assert main(args + ["--resume"]) == 0
+    assert "encoder written" in capsys.readouterr().out and (tmp_path / "r" / "encoder.safetensors").is_file()
+    assert main(args + ["--estimate", "1", "--json"]) == 0
+    est = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert est["total_steps"] == 3 and est["done_steps"] == 3 and est["remaining_seconds"] == 0
+    assert est["images_per_s"] > 0
+    assert main(args + ["--time-limit", "-1"]) == 2
+    assert "error: --time-limit must be >= 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("segment", [None, 7])
+def test_device_frames_gather_equals_numpy(toy_store, segment):
+    """Frames held as one torch tensor (forced on the CPU) give the numpy loader's batches exactly."""
+    from dynamo.data.windows import WindowBatches
+
+    eps = np.arange(toy_store.n_episodes)
+    ram = WindowBatches(toy_store, eps, 3, 8, seed=0, segment=segment)
+    lazy = WindowBatches(toy_store, eps, 3, 8, seed=0, segment=segment, cache_bytes=0)
+    dev = WindowBatches(toy_store, eps, 3, 8, seed=0, segment=segment, device="cpu", device_frames=float("inf"))
+    assert dev.on_device and torch.is_tensor(dev.frames) and not ram.on_device and isinstance(ram.frames, np.ndarray)
+    assert not WindowBatches(toy_store, eps, 3, 8, seed=0, device="cpu").on_device   # CPU default: numpy
+    for step in (0, 1, ram.steps_per_epoch + 2):
+        a, b, c = ram.load(ram.batch(step)), dev.load(dev.batch(step)), lazy.load(lazy.batch(step))
+        assert a.keys() == b.keys() == c.keys() and ("valid" in a) == bool(segment)
+        for k in a:
+            assert a[k].dtype == b[k].dtype and a[k].stride() == b[k].stride(), k
+            assert torch.equal(a[k], b[k]) and torch.equal(a[k], c[k]), k
+
+
+def test_device_frames_training_equals_numpy(toy_store, tmp_path):
+    c = cfg(steps=3, segment_len=7)
+    pretrain(c, toy_store.path, tmp_path / "np", progress=False)
+    last = pretrain(c, toy_store.path, tmp_path / "dev", progress=False, device_frames=float("inf"))
+    assert last["frames_on_device"]
+    a, b = _weights(tmp_path / "np"), _weights(tmp_path / "dev")
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_channels_last_weights_and_inputs(toy_store, tmp_path):
+    from dynamo.train import channels_last_frames
+
+    x = torch.randint(0, 255, (2, 3, 1, 3, 8, 8), dtype=torch.uint8)     # NCHW strides
+    y = channels_last_frames(x)
+    assert torch.equal(x, y) and y.flatten(0, 2).is_contiguous(memory_format=torch.channels_last)
+    assert channels_last_frames(y) is y
+    t = Trainer(cfg(steps=1, channels_last=True, arch_kwargs={"embed_dim": 16, "width": 8, "norm": "batch"}),
+                toy_store.path, tmp_path / "run", progress=False)
+    conv = t.objective.encoder.net[0]
+    seen = []
+    conv.register_forward_pre_hook(lambda m, inp: seen.append(inp[0].is_contiguous(memory_format=torch.channels_last)))
+    t.fit()
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last) and seen == [True]
+
+
+def test_compile_keeps_names_and_results(toy_store, tmp_path, monkeypatch):
+    """compile=True compiles the encoder in place (parameter names unchanged); with the eager backend (no C
+    compiler on the test machine's clock) the weights equal an uncompiled run's."""
+    calls = []
+    real = torch.compile
+
+    def eager(*a, **kw):
+        calls.append(a)
+        return real(*a, **dict(kw, backend="eager"))
+    monkeypatch.setattr(torch, "compile", eager)
+    pretrain(cfg(steps=2), toy_store.path, tmp_path / "plain", progress=False)
+    assert not calls
+    pretrain(cfg(steps=2, compile=True), toy_store.path, tmp_path / "comp", progress=False)
+    assert len(calls) == 1
+    a, b = _weights(tmp_path / "plain"), _weights(tmp_path / "comp")
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.allclose(a[k], b[k], atol=1e-6), k
+
+
+@pytest.mark.parametrize("lazy", [False, True])
+def test_nan_guard_lazy_path_reports_the_step(toy_store, tmp_path, monkeypatch, lazy):
+    """The CUDA path of the non-finite check (read one step late, and before every checkpoint), run on the CPU
+    with a stand-in CUDA event: same error, same untouched checkpoint."""
+    class Event:
+        def record(self):
+            pass
+
+        def synchronize(self):
+            pass
+    monkeypatch.setattr(torch.cuda, "Event", Event)
+    t = Trainer(cfg(steps=6, ckpt_every=2), toy_store.path, tmp_path / "run", progress=False)
+    t.guard.lazy = lazy
+    real_forward = t.objective.forward
+    calls = {"n": 0}
+
+    def forward(batch):
+        calls["n"] += 1
+        out = real_forward(batch)
+        if calls["n"] == 4:   # step 3: with the lazy check, found at step 4 (before the checkpoint of step 4)
+            out["loss"] = out["loss"] * float("nan")
+        return out
+    t.objective.forward = forward
+    t.model = t.objective
+    with pytest.raises(DynamoError, match=r"loss is nan at step 3.*step-0000002.*untouched"):
+        t.fit()
+    assert json.loads((tmp_path / "run" / "ckpt" / "LATEST").read_text())["step"] == 2

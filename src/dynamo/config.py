@@ -66,6 +66,7 @@ class PretrainConfig:
     val_fraction: float = 0.1         # held-out episodes (never trained on; probes use them)
     bf16: str = "auto"                # auto | on | off
     channels_last: bool = False
+    compile: bool = False             # torch.compile the encoder (in place; pays on a GPU over a long run)
     ckpt_every: int = 500             # steps
     log_every: int = 10
     num_workers: int = 0              # loader processes

@@ -17,6 +17,15 @@ Run folder layout::
     RUN/tb/                      TensorBoard scalars: each loss term, lr, embed_std, frames/s
     RUN/log.jsonl                the same scalars as JSON lines
 
+``max_seconds`` (``--time-limit``) stops after the step during which that much time has passed since the trainer
+was built: a whole checkpoint is written, no encoder (the run is unfinished), and a resume finishes it with the
+result an uninterrupted run would have had.
+
+On CUDA: bf16 autocast, channels_last encoder and inputs (``channels_last``), ``torch.compile`` of the encoder
+(``compile``), frames held on the GPU when they fit (:class:`WindowBatches`), and no per-step host sync from the
+trainer (the non-finite-loss check reads a flag copied to pinned memory one step late, and always before a
+checkpoint is written).
+
 ``resume=True`` continues from ``ckpt/LATEST`` exactly: model, optimiser and RNG states are restored and the
 batches are a function of the step, so on CPU a resumed run's final weights equal an uninterrupted run's.
 Under ``torchrun`` (WORLD_SIZE > 1) the objective is wrapped in DistributedDataParallel (gloo on CPU, nccl on
@@ -111,6 +120,18 @@ def save_checkpoint(run: Path, step: int, model: torch.nn.Module, opt, extra: di
     return final
 
 
+def _match_param_layout(opt: torch.optim.Optimizer) -> None:
+    """Give each loaded optimiser state tensor shaped like its parameter the parameter's memory format: they are
+    saved contiguous, and the fused AdamW step pairs elements by memory position, so a channels_last weight with
+    contiguous moments would be updated with another element's moments."""
+    for group in opt.param_groups:
+        for p in group["params"]:
+            st = opt.state.get(p, {})
+            for k, v in st.items():
+                if torch.is_tensor(v) and v.shape == p.shape and v.stride() != p.stride():
+                    st[k] = torch.empty_like(p, dtype=v.dtype).copy_(v)
+
+
 def load_checkpoint(run: Path, model: torch.nn.Module, opt) -> dict:
     from safetensors.torch import load_file
 
@@ -122,6 +143,7 @@ def load_checkpoint(run: Path, model: torch.nn.Module, opt) -> dict:
         model.load_state_dict(load_file(str(d / "model.safetensors")))
         state = json.loads((d / "state.json").read_text())
         opt.load_state_dict(_unflatten_optim(load_file(str(d / "optim.safetensors")), state["optim"]))
+        _match_param_layout(opt)
         rng = load_file(str(d / "rng.safetensors"))
     except DynamoError:
         raise
@@ -134,11 +156,53 @@ def load_checkpoint(run: Path, model: torch.nn.Module, opt) -> dict:
 
 
 # ---- the trainer ------------------------------------------------------------------------------------------
+def channels_last_frames(frames: torch.Tensor) -> torch.Tensor:
+    """(B, T, V, 3, H, W) -> the same values with NHWC strides, so that each (3, H, W) image (what the encoder sees
+    after flattening B, T, V) is channels_last; no copy when they already are (WindowBatches' batches)."""
+    nhwc = frames.permute(0, 1, 2, 4, 5, 3)
+    return frames if nhwc.is_contiguous() else nhwc.contiguous().permute(0, 1, 2, 5, 3, 4)
+
+
+class FiniteGuard:
+    """Stops training on a non-finite loss (``on_bad(value, step)`` raises). On the CPU at once, before the step's
+    update; on CUDA without a host sync: the loss is copied to pinned memory and read at the next step's check or
+    at ``flush()``, which the trainer calls before every checkpoint, so no checkpoint holds such an update."""
+
+    def __init__(self, device: torch.device, on_bad):
+        self.lazy, self.on_bad, self.pending = device.type == "cuda", on_bad, None
+
+    def check(self, loss: torch.Tensor, step: int):
+        if not self.lazy:
+            if not torch.isfinite(loss):
+                self.on_bad(loss.item(), step)
+            return
+        self.flush()
+        host = loss.detach().float().to("cpu", non_blocking=True)   # pinned: the copy is queued, not waited for
+        done = torch.cuda.Event()
+        done.record()
+        self.pending = (host, done, step)
+
+    def flush(self):
+        if self.pending is not None:
+            host, done, step = self.pending
+            self.pending = None
+            done.synchronize()
+            if not math.isfinite(host.item()):
+                self.on_bad(host.item(), step)
+
+
 class Trainer:
     def __init__(self, cfg: PretrainConfig, data: str | Path, run: str | Path, device: str | None = None,
-                 progress: bool = True, log=print):
+                 progress: bool = True, log=print, max_seconds: float | None = None,
+                 device_frames: float | None = None):
+        """``max_seconds``: stop (resumably) after the step during which this many seconds have passed since now.
+        ``device_frames``: bytes of frames that may be held on the device (None: 40% of free GPU memory on CUDA,
+        the numpy loader on the CPU; see :class:`WindowBatches`)."""
+        self.t0 = time.perf_counter()
+        if max_seconds is not None and not max_seconds >= 0:
+            raise DynamoError(f"the time limit must be >= 0 seconds, got {max_seconds}")
         self.cfg, self.run, self.log = cfg, Path(run), log
-        self.progress = progress
+        self.progress, self.max_seconds = progress, max_seconds
         self.store = EpisodeStore(data)
         self.ddp = int(os.environ.get("WORLD_SIZE", "1")) > 1
         if self.ddp and not dist.is_initialized():
@@ -148,9 +212,18 @@ class Trainer:
         self.world = dist.get_world_size() if self.ddp else 1
         if device is None:
             device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu"
-        self.device = torch.device(device)
+        try:
+            self.device = torch.device(device)
+        except RuntimeError:
+            raise DynamoError(f"unknown device {device!r} (cpu, cuda, cuda:N)") from None
+        if self.device.type == "cuda" and self.device.index is None:
+            self.device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
         if self.device.type == "cuda":
+            if not torch.cuda.is_available():
+                raise DynamoError(f"device {device!r}: CUDA is not available on this machine")
             torch.cuda.set_device(self.device)
+            torch.backends.cudnn.benchmark = True           # fixed shapes: pick the fastest convolutions once
+            torch.set_float32_matmul_precision("high")      # TF32 for what autocast leaves in float32
 
         from dynamo.ssl import build_objective, objective_module
 
@@ -162,8 +235,12 @@ class Trainer:
         if self.ddp and self.device.type == "cuda":
             self.objective = torch.nn.SyncBatchNorm.convert_sync_batchnorm(self.objective)
         self.objective.to(self.device)
-        if cfg.channels_last:
-            self.objective.encoder.to(memory_format=torch.channels_last)
+        if cfg.channels_last:   # the EMA target too: its weights then share the online ones' layout
+            for enc in (self.objective.encoder, getattr(self.objective, "target_encoder", None)):
+                if enc is not None:
+                    enc.to(memory_format=torch.channels_last)
+        if cfg.compile:   # in place: parameter names (checkpoints, encoder.safetensors) stay those of the module
+            self.objective.encoder.compile()
         self.model = (
             torch.nn.parallel.DistributedDataParallel(self.objective, device_ids=[self.device] if self.device.type == "cuda" else None)
             if self.ddp else self.objective
@@ -179,11 +256,12 @@ class Trainer:
         window = self.objective.window
         segment = cfg.segment_len if getattr(self.objective, "segments", False) else None
         self.windows = WindowBatches(self.store, self.train_eps, window, cfg.batch_size, cfg.seed, self.rank, self.world,
-                                     segment=segment)
+                                     segment=segment, device=self.device, device_frames=device_frames)
         spe = self.windows.steps_per_epoch
         self.total_steps = int(cfg.steps) if cfg.steps else max(1, int(round(cfg.epochs * spe)))
         self.warmup = int(round(cfg.warmup_epochs * spe)) if cfg.steps is None else min(int(round(cfg.warmup_epochs * spe)), self.total_steps // 8)
         self.use_bf16 = cfg.bf16 == "on" or (cfg.bf16 == "auto" and bf16_supported(self.device.type))
+        self.guard = FiniteGuard(self.device, self._non_finite)
         self.step = 0
 
     def _init_encoder(self, init: str):
@@ -208,7 +286,95 @@ class Trainer:
                        image_size=list(self.store.image_shape), n_views=self.store.n_views)
         save_encoder(self.objective.encoder, self.run, enc_cfg)
 
+    @property
+    def images_per_step(self) -> int:
+        """Encoder images of one step, over all processes (each frame of a segment is encoded once)."""
+        return self.windows.segments_per_step * self.windows.segment * self.store.n_views
+
+    def _device_batch(self, batch: dict) -> dict:
+        """The batch on the device (a no-op for frames WindowBatches holds there); with channels_last, frames
+        (B, T, V, 3, H, W) get NHWC strides, so every image the encoder sees is channels_last."""
+        pin = self.device.type == "cuda"
+        out = {k: (v.pin_memory() if pin and v.device.type == "cpu" else v).to(self.device, non_blocking=True)
+               for k, v in batch.items()}
+        if self.cfg.channels_last:
+            out["frames"] = channels_last_frames(out["frames"])
+        return out
+
+    def _train_step(self, batch: dict) -> tuple[dict, torch.Tensor, float]:
+        """One optimiser step on a device batch -> (the objective's outputs, the gradient norm, the lr)."""
+        cfg = self.cfg
+        lr = cfg.lr * lr_factor(self.step, self.total_steps, self.warmup, cfg.schedule)
+        for g in self.opt.param_groups:
+            g["lr"] = lr * g.get("lr_scale", 1.0)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.use_bf16):
+            out = self.model(batch)
+        self.guard.check(out["loss"], self.step)
+        self.opt.zero_grad(set_to_none=True)
+        out["loss"].backward()
+        # the gradient's total norm (logged), clipped to grad_clip when that is set (0: no clipping)
+        gnorm = torch.nn.utils.clip_grad_norm_([p for p in self.objective.parameters() if p.requires_grad],
+                                               cfg.grad_clip if cfg.grad_clip else float("inf"))
+        self.opt.step()
+        self.step += 1
+        self.objective.on_step(self.step, self.total_steps)
+        return out, gnorm, lr
+
+    def _non_finite(self, value: float, step: int):
+        last_ck = self.run / "ckpt" / "LATEST"
+        raise DynamoError(
+            f"{self.run}: loss is {value} at step {step}; stopped, the last checkpoint "
+            f"({json.loads(last_ck.read_text())['dir'] if last_ck.exists() else 'none'}) is untouched"
+        )
+
+    def _time_is_up(self) -> bool:
+        """max_seconds have passed since the trainer was built (under DDP, by rank 0's clock) and steps remain."""
+        if self.max_seconds is None or self.step >= self.total_steps:
+            return False
+        up = time.perf_counter() - self.t0 >= self.max_seconds
+        if self.ddp:
+            flag = torch.tensor([int(up)], device=self.device)
+            dist.broadcast(flag, src=0)
+            up = bool(flag.item())
+        return up
+
+    def _sync(self):
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+
+    def estimate(self, steps: int = 5, warmup: int = 2) -> dict:
+        """Time ``steps`` training steps, loader included, after ``warmup`` untimed ones (compilation, cuDNN
+        autotuning), writing nothing. The trainer's weights change: use a throwaway one. Returns seconds per step,
+        images per second, and the expected seconds of the whole run and of what its checkpoint leaves."""
+        if int(steps) < 1:
+            raise DynamoError(f"--estimate needs at least 1 step, got {steps}")
+        self.model.train()
+
+        def run(n):
+            for _ in range(n):
+                self._train_step(self._device_batch(self.windows.load(self.windows.batch(self.step))))
+            self.guard.flush()
+            self._sync()
+
+        run(int(warmup))
+        t = time.perf_counter()
+        run(int(steps))
+        dt = (time.perf_counter() - t) / int(steps)
+        latest = self.run / "ckpt" / "LATEST"
+        done = int(json.loads(latest.read_text())["step"]) if latest.is_file() else 0
+        return {"sec_per_step": dt, "images_per_s": self.images_per_step / dt, "images_per_step": self.images_per_step,
+                "steps_per_epoch": self.windows.steps_per_epoch, "total_steps": self.total_steps, "done_steps": done,
+                "expected_seconds": self.total_steps * dt, "remaining_seconds": max(0, self.total_steps - done) * dt,
+                **self._device_info()}
+
+    def _device_info(self) -> dict:
+        name = torch.cuda.get_device_name(self.device) if self.device.type == "cuda" else "cpu"
+        return {"device": str(self.device), "device_name": name, "bf16": self.use_bf16,
+                "frames_on_device": self.windows.on_device}
+
     def fit(self, resume: bool = False) -> dict:
+        """Train to total_steps (or until max_seconds) -> the last logged scalars, plus step, total_steps,
+        steps_per_epoch, epochs_done, finished, seconds and images (this call's training loop) and the device."""
         cfg = self.cfg
         main = self.rank == 0
         if main:
@@ -219,7 +385,8 @@ class Trainer:
             cfg_path = self.run / "config.json"
             if resume and cfg_path.is_file():
                 old = json.loads(cfg_path.read_text())
-                if old.get("config") != meta["config"] or old.get("data") != meta["data"]:
+                old_cfg = {**PretrainConfig().to_dict(), **old.get("config", {})}  # fields added since: defaults
+                if old_cfg != meta["config"] or old.get("data") != meta["data"]:
                     raise DynamoError(f"{cfg_path}: the run was started with other settings; resume with the same ones")
             elif not resume and (self.run / "ckpt" / "LATEST").exists():
                 raise DynamoError(f"{self.run}: already holds a run (use --resume to continue it, or another --out)")
@@ -246,35 +413,13 @@ class Trainer:
                        file=sys.stderr)
         logf = open(self.run / "log.jsonl", "a") if main else None
         self.model.train()
-        frames_per_step = self.windows.segments_per_step * self.windows.segment * self.store.n_views  # encoder images
-        t_last, last = time.perf_counter(), {}
-        warned = False
+        frames_per_step = self.images_per_step
+        t_loop, first_step = time.perf_counter(), self.step
+        t_last, last = t_loop, {}
+        warned = stopped = False
         next_batch = self.windows.load(self.windows.batch(self.step)) if self.step < self.total_steps else None
         while self.step < self.total_steps:
-            batch = next_batch
-            batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
-            if cfg.channels_last:
-                batch["frames"] = batch["frames"]  # (B,T,V,3,H,W) with NHWC strides: already channels_last per image
-            lr = cfg.lr * lr_factor(self.step, self.total_steps, self.warmup, cfg.schedule)
-            for g in self.opt.param_groups:
-                g["lr"] = lr * g.get("lr_scale", 1.0)
-            with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.use_bf16):
-                out = self.model(batch)
-            loss = out["loss"]
-            if not torch.isfinite(loss):
-                last_ck = self.run / "ckpt" / "LATEST"
-                raise DynamoError(
-                    f"{self.run}: loss is {loss.item()} at step {self.step}; stopped, the last checkpoint "
-                    f"({json.loads(last_ck.read_text())['dir'] if last_ck.exists() else 'none'}) is untouched"
-                )
-            self.opt.zero_grad(set_to_none=True)
-            loss.backward()
-            # the gradient's total norm (logged), clipped to grad_clip when that is set (0: no clipping)
-            gnorm = torch.nn.utils.clip_grad_norm_([p for p in self.objective.parameters() if p.requires_grad],
-                                                   cfg.grad_clip if cfg.grad_clip else float("inf"))
-            self.opt.step()
-            self.step += 1
-            self.objective.on_step(self.step, self.total_steps)
+            out, gnorm, lr = self._train_step(self._device_batch(next_batch))
             # prefetch the next batch while the scalars are logged
             next_batch = self.windows.load(self.windows.batch(self.step)) if self.step < self.total_steps else None
 
@@ -305,16 +450,33 @@ class Trainer:
             if bar is not None:
                 bar.update(1)
             if main and (self.step % cfg.ckpt_every == 0 or self.step == self.total_steps):
+                self.guard.flush()
                 save_checkpoint(self.run, self.step, self.objective, self.opt, self._extra_state())
+            if self._time_is_up():
+                stopped = True
+                break
+        self.guard.flush()
+        self._sync()
+        seconds = time.perf_counter() - t_loop
         if bar is not None:
             bar.close()
         if main:
-            self._save_encoder()
+            if stopped:   # a whole checkpoint of this step, no encoder: the run is unfinished
+                if self.step % cfg.ckpt_every:
+                    save_checkpoint(self.run, self.step, self.objective, self.opt, self._extra_state())
+                self.log(f"stopped at step {self.step}/{self.total_steps} by the time limit; "
+                         "rerun with --resume to finish")
+            else:
+                self._save_encoder()
             if tb is not None:
                 tb.close()
             logf.close()
         if self.ddp:
             last["replica_max_diff"] = self._replica_max_diff()
+        spe = self.windows.steps_per_epoch
+        last.update(step=self.step, total_steps=self.total_steps, steps_per_epoch=spe, epochs_done=self.step / spe,
+                    finished=not stopped, seconds=seconds, images=(self.step - first_step) * frames_per_step,
+                    **self._device_info())
         return last
 
     def _replica_max_diff(self) -> float:
@@ -327,6 +489,9 @@ class Trainer:
         return float(diff)
 
 
-def pretrain(cfg: PretrainConfig, data, run, resume: bool = False, device=None, progress=True, log=print) -> dict:
-    trainer = Trainer(cfg, data, run, device=device, progress=progress, log=log)
+def pretrain(cfg: PretrainConfig, data, run, resume: bool = False, device=None, progress=True, log=print,
+             max_seconds: float | None = None, device_frames: float | None = None) -> dict:
+    """Train ``cfg`` on the store ``data`` into the run folder ``run`` (see :meth:`Trainer.fit`)."""
+    trainer = Trainer(cfg, data, run, device=device, progress=progress, log=log, max_seconds=max_seconds,
+                      device_frames=device_frames)
     return trainer.fit(resume=resume)

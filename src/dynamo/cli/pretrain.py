@@ -1,9 +1,13 @@
-"""dynamo pretrain: train an encoder with DynaMo (or a baseline objective) on a store."""
+"""dynamo pretrain: train an encoder with DynaMo (or a baseline objective) on a store.
+
+``--time-limit S`` stops after the step during which S seconds have passed, with a checkpoint and no encoder
+(exit 0); ``--resume`` finishes the run. ``--estimate N`` times N training steps and prints the expected time of
+the run (and of what its checkpoint leaves), writing nothing.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-
 
 
 def add_parser(sub):
@@ -24,7 +28,11 @@ def add_parser(sub):
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override any config field")
     p.add_argument("--out", default=None, help="run folder (default runs/<preset>-<method>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    p.add_argument("--device", default=None)
+    p.add_argument("--device", default=None, help="cpu | cuda | cuda:N (default: cuda when available)")
+    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                   help="stop after the step during which SECONDS have passed (checkpoint, no encoder); --resume finishes")
+    p.add_argument("--estimate", type=int, default=None, metavar="STEPS",
+                   help="time STEPS training steps (after 2 untimed ones), print the expected run time, write nothing")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true", help="print the final scalars as one JSON line")
     p.set_defaults(func=run)
@@ -48,14 +56,37 @@ def config_from_args(args):
 
 
 def run(args) -> int:
+    from dynamo import DynamoError
     from dynamo.cli import print_json
-    from dynamo.train import pretrain
+    from dynamo.train import Trainer, pretrain
 
+    if args.time_limit is not None and not args.time_limit >= 0:
+        raise DynamoError(f"--time-limit must be >= 0 seconds, got {args.time_limit}")
+    if args.estimate is not None and args.estimate < 1:
+        raise DynamoError(f"--estimate must be >= 1 step, got {args.estimate}")
     cfg = config_from_args(args)
     out = Path(args.out or f"runs/{cfg.preset}-{cfg.method}{'-' + args.ablation if args.ablation else ''}")
-    last = pretrain(cfg, args.data, out, resume=args.resume, device=args.device, progress=not args.no_progress)
-    print(f"encoder written to {out}/encoder.safetensors (step {last.get('step')}, loss {last.get('loss', float('nan')):.4f}, "
-          f"embed std {last.get('embed_std', float('nan')):.3f})")
+    if args.estimate:
+        est = Trainer(cfg, args.data, out, device=args.device, progress=False).estimate(args.estimate)
+        epochs = "" if cfg.steps else f" ({cfg.epochs:g} epochs of {est['steps_per_epoch']})"
+        left = f", {_hms(est['remaining_seconds'])} left after step {est['done_steps']}" if est["done_steps"] else ""
+        print(f"estimate on {est['device']} ({est['device_name']}): {est['sec_per_step'] * 1e3:.1f} ms/step, "
+              f"{est['images_per_s']:.0f} images/s; {est['total_steps']} steps{epochs} -> expected "
+              f"{_hms(est['expected_seconds'])}{left}")
+        if args.json:
+            print_json({"run": str(out), **est})
+        return 0
+    last = pretrain(cfg, args.data, out, resume=args.resume, device=args.device, progress=not args.no_progress,
+                    max_seconds=args.time_limit)
+    if last["finished"]:
+        print(f"encoder written to {out}/encoder.safetensors (step {last['step']}, loss {last.get('loss', float('nan')):.4f}, "
+              f"embed std {last.get('embed_std', float('nan')):.3f})")
     if args.json:
         print_json({"run": str(out), **last})
     return 0
+
+
+def _hms(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"

@@ -10,11 +10,17 @@ L - W + 1 windows are all trained on while each frame is encoded once. Each epis
 segments starting every L - W + 1 steps, so an epoch is still every window exactly once; the last segment of an
 episode may reach past its end (its frames there repeat the episode's last frame) and the windows that do are
 marked invalid (``valid``). L = W is exactly one window per sample.
+
+Device frames: when the store's frames fit in ``device_frames`` bytes on ``device`` (by default, on CUDA, 40% of
+the free GPU memory), they are copied there once as a uint8 tensor and every batch is gathered there by torch
+indexing, so the loader costs the GPU a few gather kernels and never a host copy of pixels. Elsewhere (the CPU by
+default) batches are gathered by numpy from RAM or read lazily from the store. Both paths give identical batches.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from dynamo import DynamoError
 from dynamo.data.store import EpisodeStore
@@ -43,6 +49,26 @@ def window_starts(store: EpisodeStore, episodes: np.ndarray, window: int) -> np.
     return np.concatenate([np.arange(starts[e], ends[e] - window + 1) for e in episodes]).astype(np.int64)
 
 
+def device_frames_budget(device: torch.device) -> float:
+    """Bytes of frames WindowBatches may hold on ``device`` by default: 40% of the free memory on CUDA, 0 elsewhere
+    (on the CPU the numpy path is used)."""
+    if device.type != "cuda":
+        return 0.0
+    free, _total = torch.cuda.mem_get_info(device)
+    return 0.4 * free
+
+
+def frames_to_device(store: EpisodeStore, device: torch.device, chunk: int = 4096) -> torch.Tensor:
+    """Every frame of the store as one (N, V, H, W, 3) uint8 tensor on ``device``, copied in chunks of frames (host
+    memory stays at one chunk)."""
+    H, W = store.image_shape
+    out = torch.empty((store.n_steps, store.n_views, H, W, 3), dtype=torch.uint8, device=device)
+    for a in range(0, store.n_steps, chunk):
+        b = min(a + chunk, store.n_steps)
+        out[a:b].copy_(torch.from_numpy(store.frames(a, b)))
+    return out
+
+
 class WindowBatches:
     """Deterministic batches: ``batch(step) -> (S,) sample ids``; ``load(ids) -> dict`` of frames and arrays.
 
@@ -50,13 +76,16 @@ class WindowBatches:
     ``segment - window + 1`` windows; a step takes ``batch_size`` windows' worth of segments
     (``segments_per_step``, at least one per DDP process).
     Frames are read lazily from the store, or held in RAM once when they fit in ``cache_bytes``
-    (the training split of a small dataset: a speed-up only, results are identical).
+    (the training split of a small dataset: a speed-up only, results are identical), or held on ``device`` as a
+    torch tensor when they fit in ``device_frames`` bytes (None: :func:`device_frames_budget`); then ``load``
+    returns tensors on that device.
     ``rank``/``world`` give each DDP process its own slice of the same global batch.
     """
 
     def __init__(self, store: EpisodeStore, episodes: np.ndarray, window: int, batch_size: int, seed: int,
                  rank: int = 0, world: int = 1, cache_bytes: float = 4e9, keys=("action", "state"),
-                 segment: int | None = None):
+                 segment: int | None = None, device: str | torch.device | None = None,
+                 device_frames: float | None = None):
         self.store, self.window, self.seed = store, window, seed
         self.segment = int(segment or window)
         if self.segment < window:
@@ -82,10 +111,19 @@ class WindowBatches:
             raise DynamoError(f"batch size {self.batch_size} is not divisible by {world} processes")
         self.steps_per_epoch = len(self.starts) // self.batch_size
         self.keys = [k for k in keys if k in store.data]
-        self.arrays = {k: store.array(k) for k in self.keys}
+        self.arrays = {k: store.array(k) for k in self.keys}                 # (N, k) float32
         H, W = store.image_shape
         nbytes = store.n_steps * store.n_views * H * W * 3
-        self.frames = store.frames(0, store.n_steps) if nbytes <= cache_bytes else None
+        self.device = torch.device(device) if device is not None else None
+        budget = 0.0 if self.device is None else (
+            device_frames_budget(self.device) if device_frames is None else float(device_frames))
+        self.on_device = nbytes <= budget                                    # torch gather on self.device
+        if self.on_device:
+            self.frames = frames_to_device(store, self.device)               # (N, V, H, W, 3) uint8 tensor
+            self.arrays = {k: torch.from_numpy(v).to(self.device) for k, v in self.arrays.items()}
+        else:
+            self.frames = store.frames(0, store.n_steps) if nbytes <= cache_bytes else None  # (N, V, H, W, 3) numpy
+        self._perm = (None, None)                                            # (epoch, its permutation)
 
     @property
     def segments_per_step(self) -> int:
@@ -93,27 +131,39 @@ class WindowBatches:
 
     def batch(self, step: int) -> np.ndarray:
         epoch, i = divmod(step, self.steps_per_epoch)
-        perm = np.random.default_rng([self.seed, epoch]).permutation(len(self.starts))
+        if self._perm[0] != epoch:
+            self._perm = (epoch, np.random.default_rng([self.seed, epoch]).permutation(len(self.starts)))
+        perm = self._perm[1]
         idx = perm[i * self.batch_size:(i + 1) * self.batch_size]
         per = self.batch_size // self.world
         return idx[self.rank * per:(self.rank + 1) * per]
 
     def load(self, ids: np.ndarray) -> dict:
         """{"frames": (S, L, V, 3, H, W) uint8 torch tensor (NHWC strides), "action"/"state": (S, L, k) float32,
-        and, when some window runs past its episode, "valid": (S, L - W + 1) bool}."""
-        import torch
-
+        and, when some window runs past its episode, "valid": (S, L - W + 1) bool}; on ``self.device`` when the
+        frames are held there, else on the CPU."""
         starts, last = self.starts[ids], self.last[ids]
         steps = np.minimum(starts[:, None] + np.arange(self.segment)[None, :], last[:, None])   # (S, L)
-        if self.frames is not None:
-            fr = self.frames[steps]                                        # (S, L, V, H, W, 3)
+        if self.on_device:                                                  # gathered on the device
+            idx = self._to_device(torch.from_numpy(steps))
+            out = {"frames": self.frames[idx].permute(0, 1, 2, 5, 3, 4)}
+            out.update({k: self.arrays[k][idx] for k in self.keys})
         else:
-            fr = self.store.frames_at(steps.reshape(-1)).reshape(*steps.shape, *self.store.frames(0, 1).shape[1:])
-        out = {"frames": torch.from_numpy(np.ascontiguousarray(fr)).permute(0, 1, 2, 5, 3, 4)}
-        for k in self.keys:
-            out[k] = torch.from_numpy(self.arrays[k][steps])
+            if self.frames is not None:
+                fr = self.frames[steps]                                     # (S, L, V, H, W, 3)
+            else:
+                fr = self.store.frames_at(steps.reshape(-1)).reshape(*steps.shape, *self.store.frames(0, 1).shape[1:])
+            out = {"frames": torch.from_numpy(np.ascontiguousarray(fr)).permute(0, 1, 2, 5, 3, 4)}
+            out.update({k: torch.from_numpy(self.arrays[k][steps]) for k in self.keys})
         if self.segment > self.window:
             # window j of a segment covers frames start+j .. start+j+W-1; valid when that end is in the episode
-            out["valid"] = torch.from_numpy(starts[:, None] + np.arange(self.segment - self.window + 1)[None, :]
-                                            + self.window - 1 <= last[:, None])
+            valid = torch.from_numpy(starts[:, None] + np.arange(self.segment - self.window + 1)[None, :]
+                                     + self.window - 1 <= last[:, None])
+            out["valid"] = self._to_device(valid) if self.on_device else valid
         return out
+
+    def _to_device(self, t: torch.Tensor) -> torch.Tensor:
+        """A small host tensor (indices, mask) to self.device; on CUDA through pinned memory, without a host sync."""
+        if self.device.type == "cuda":
+            return t.pin_memory().to(self.device, non_blocking=True)
+        return t.to(self.device)
