@@ -38,3 +38,66 @@ def test_block_is_small_and_the_arm_is_large():
     red = (img[..., 0] > 200) & (img[..., 1] < 80)
     grey = (np.abs(img - toy._COL_ARM).sum(-1) < 30)
     assert 5 <= red.sum() <= 30 and grey.sum() > 8 * red.sum()
+
+
+@pytest.mark.parametrize("fixed_base", [True, False])
+def test_expert_solves_the_fixed_target_world(fixed_base):
+    from dynamo.envs import toy_fixed
+
+    eps = [toy_fixed.expert_episode(seed, 32, fixed_base=fixed_base) for seed in range(20)]
+    assert np.mean([e["success"] for e in eps]) >= 0.9
+    e = eps[0]
+    T = len(e["action"])
+    assert e["frames"].shape == (T, 1, 32, 32, 3) and e["state"].shape == (T, 8)
+    assert np.abs(e["action"]).max() <= toy.MAX_STEP + 1e-6
+
+
+def test_fixed_world_target_and_arm_base_are_fixed_the_block_is_not():
+    from dynamo.envs import base, toy_fixed
+
+    env = base.make_env("toy_fixed", image_size=16)
+    states = np.array([env.reset(seed=s)[0]["state"] for s in range(50)])
+    assert np.allclose(states[:, 4:6], toy_fixed.TARGET)                    # the target never moves
+    assert np.allclose(env.pivot, toy_fixed.PIVOT)
+    block, agent = states[:, 2:4], states[:, 0:2]
+    assert np.all((block >= toy_fixed.BLOCK_LO) & (block <= toy_fixed.BLOCK_HI))
+    assert np.all((agent >= toy_fixed.AGENT_LO) & (agent <= toy_fixed.AGENT_HI))
+    assert np.ptp(block[:, 0]) > 0.3                                          # wide enough that a blind policy misses
+    # the arm is the agent's link from a fixed base: the same agent position gives the same arm
+    env.reset(seed=1)
+    a = env.state()[6:8]
+    env.reset(seed=2)
+    env.agent = np.array(states[1, 0:2], dtype=np.float64)
+    assert np.allclose(env.state()[6:8], a, atol=1e-6)
+
+
+def test_fixed_world_off_centre_push_carries_the_block():
+    """Within the friction cone the block moves with the pusher; in toy_robot the same push slides it sideways."""
+    from dynamo.envs import toy_fixed
+
+    moved = {}
+    envs = {"fixed": toy_fixed.ToyFixedEnv(image_size=16), "robot": toy.ToyPushEnv(16, distractor="robot")}
+    for name, env in envs.items():
+        env.reset(seed=0)
+        env.block = np.array([0.5, 0.55])
+        env.agent = env.block + np.array([0.03, toy.R_AGENT + toy.R_BLOCK])   # below the block, 0.03 off centre
+        start = env.block.copy()
+        for _ in range(5):
+            env.step(np.array([0.0, -toy.MAX_STEP]))                          # straight up
+        moved[name] = env.block - start
+    assert abs(moved["fixed"][0]) < 0.005 and moved["fixed"][1] < -0.1         # (almost) straight up with the agent
+    assert abs(moved["robot"][0]) > 4 * abs(moved["fixed"][0])                 # slid off sideways
+
+
+def test_fixed_arm_world_moves_the_arm_base_not_the_target():
+    from dynamo.envs import base, toy_fixed
+
+    env = base.make_env("toy_fixed_arm", image_size=16)
+    pivots, targets = [], []
+    for s in range(30):
+        obs, _ = env.reset(seed=s)
+        pivots.append(env.pivot.copy())
+        targets.append(obs["state"][4:6])
+    pivots = np.array(pivots)
+    assert np.allclose(targets, toy_fixed.TARGET)
+    assert len(set(pivots[:, 1].round(3))) == 2 and np.ptp(pivots[:, 0]) > 0.2   # top or bottom edge, anywhere along it

@@ -33,6 +33,10 @@ REGISTRY: dict[str, EnvSpec] = {
     "toy": EnvSpec("toy", "dynamo.envs.toy", "procedural world: a small pushed block, a large arm swinging on its own", 80, 1),
     "toy_jumpy": EnvSpec("toy_jumpy", "dynamo.envs.toy_jumpy", "toy world, the arm and stripes jump at random", 80, 1),
     "toy_robot": EnvSpec("toy_robot", "dynamo.envs.toy_robot", "toy world, the large arm is the agent's own link", 80, 1),
+    "toy_fixed": EnvSpec("toy_fixed", "dynamo.envs.toy_fixed", "toy_robot with a fixed target and arm base, block and "
+                         "agent starting in bands: learnable from ~100 demos", 80, 1),
+    "toy_fixed_arm": EnvSpec("toy_fixed_arm", "dynamo.envs.toy_fixed_arm", "toy_fixed with the arm's base at random "
+                             "(top or bottom edge) per episode, as in toy_robot", 80, 1),
     "pusht": EnvSpec("pusht", "dynamo.envs.pusht", "Push-T (gym-pusht), coverage of the goal area", 300, 1),
     "blockpush": EnvSpec("blockpush", "dynamo.envs.blockpush", "two blocks, two targets, two views (pybullet)", 350, 2),
 }

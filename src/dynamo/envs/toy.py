@@ -39,6 +39,7 @@ _COL_TARGET = np.array([40, 220, 80.0])
 
 class ToyPushEnv(gym.Env if gym is not None else object):
     metadata = {"render_modes": ["rgb_array"]}
+    success_radius = SUCCESS_RADIUS
 
     def __init__(self, image_size: int = 64, max_steps: int = MAX_STEPS, seed: int | None = None,
                  distractor: str = "momentum"):
@@ -65,6 +66,16 @@ class ToyPushEnv(gym.Env if gym is not None else object):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         r = self._rng
+        self._sample_layout(r)
+        self.arm_delta = r.uniform(-1.0, 1.0)                 # swing angle about arm_base, kept in [-1.2, 1.2]
+        self.arm_omega = r.normal(0, 0.08)
+        self.stripe_phase = r.uniform(0, 1)
+        self.stripe_speed = r.uniform(-0.02, 0.02)
+        self.t = 0
+        return self._obs(), self._info()
+
+    def _sample_layout(self, r: np.random.Generator) -> None:
+        """Agent, block, target and the arm's pivot for a new episode (subclasses: other layouts)."""
         while True:
             self.agent = r.uniform(0.1, 0.9, 2)
             self.block = r.uniform(0.25, 0.75, 2)
@@ -74,21 +85,12 @@ class ToyPushEnv(gym.Env if gym is not None else object):
         bottom = bool(r.integers(2))
         self.pivot = np.array([r.uniform(0.3, 0.7), 1.05 if bottom else -0.05])
         self.arm_base = -np.pi / 2 if bottom else np.pi / 2   # pointing into the image
-        self.arm_delta = r.uniform(-1.0, 1.0)                 # swing angle about arm_base, kept in [-1.2, 1.2]
-        self.arm_omega = r.normal(0, 0.08)
-        self.stripe_phase = r.uniform(0, 1)
-        self.stripe_speed = r.uniform(-0.02, 0.02)
-        self.t = 0
-        return self._obs(), self._info()
 
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -MAX_STEP, MAX_STEP)
+        before = self.agent
         self.agent = np.clip(self.agent + a, R_AGENT, 1 - R_AGENT)
-        d = self.block - self.agent
-        dist = np.linalg.norm(d)
-        if dist < R_AGENT + R_BLOCK:
-            n = d / max(dist, 1e-9)
-            self.block = np.clip(self.agent + n * (R_AGENT + R_BLOCK), R_BLOCK, 1 - R_BLOCK)
+        self._push(before)
         # the distractor: an arm swinging independently of the action, either with its own momentum
         # (predictable from the past frames) or in random jumps (unpredictable from the past)
         if self.distractor == "momentum":
@@ -109,6 +111,15 @@ class ToyPushEnv(gym.Env if gym is not None else object):
         truncated = self.t >= self.max_steps
         return self._obs(), float(-info["distance"]), terminated, truncated, info
 
+    def _push(self, agent_before: np.ndarray) -> None:
+        """Contact after the agent moved from ``agent_before``: an overlapping block is pushed out along the line
+        of centres (so off-centre pushes move it sideways)."""
+        d = self.block - self.agent
+        dist = np.linalg.norm(d)
+        if dist < R_AGENT + R_BLOCK:
+            n = d / max(dist, 1e-9)
+            self.block = np.clip(self.agent + n * (R_AGENT + R_BLOCK), R_BLOCK, 1 - R_BLOCK)
+
     @property
     def arm_angle(self) -> float:
         if self.distractor == "robot":
@@ -122,7 +133,7 @@ class ToyPushEnv(gym.Env if gym is not None else object):
 
     def _info(self) -> dict:
         dist = float(np.linalg.norm(self.block - self.target))
-        return {"distance": dist, "success": dist < SUCCESS_RADIUS}
+        return {"distance": dist, "success": dist < self.success_radius}
 
     def _obs(self) -> dict:
         return {"pixels": self.render()[None], "state": self.state()}
@@ -209,7 +220,11 @@ def make_expert(env: ToyPushEnv) -> ToyExpert:
 
 def expert_episode(seed: int, image_size: int = 64, distractor: str = "momentum") -> dict:
     """One scripted demonstration: frames (T,1,S,S,3), state (T,8), action (T,2); obs_t is what a_t saw."""
-    env = ToyPushEnv(image_size=image_size, distractor=distractor)
+    return expert_rollout(ToyPushEnv(image_size=image_size, distractor=distractor), seed)
+
+
+def expert_rollout(env: ToyPushEnv, seed: int) -> dict:
+    """``expert_episode`` in a given (already built) toy env, e.g. a variant's subclass."""
     obs, info = env.reset(seed=seed)
     expert = ToyExpert(env, seed=seed + 1)
     frames, states, actions, infos = [], [], [], [info]

@@ -28,4 +28,11 @@ PRESETS = {
     # (batch 256, lr 1e-3, 1 CPU thread: 16k steps ~ 4 min).
     "pusht-state": dict(obs_horizon=2, pred_horizon=8, action_horizon=4, hidden_dim=256, depth=8, lr=1e-3,
                         batch_size=256, input_noise=0.05),
+    # toy_fixed / toy_fixed_arm (dynamo.envs.toy_fixed), 100 expert demos at 64 px (2,313 steps: 100 epochs = 1,000
+    # steps, 14-19 s on 1 CPU thread). Success over seeded rollouts, state / random-init ResNet18 pixels:
+    # toy_fixed 0.94 (50 episodes) / 0.90 (20) and 0.82 (50, eval seed 1); toy_fixed_arm 0.90 (50) / 0.38 (50).
+    # One state instead of two (toy_fixed): state 0.96 (50), pixels 0.76 (50, eval seed 1).
+    "toy_fixed": dict(obs_horizon=2, pred_horizon=8, action_horizon=2, hidden_dim=256, depth=8, lr=1e-3,
+                      batch_size=256, epochs=100, input_noise=0.05),
 }
+PRESETS["toy_fixed_arm"] = PRESETS["toy_fixed"]
