@@ -195,7 +195,7 @@ def test_table5_runs_in_the_robot_toy_world_by_default(tmp_path):
     assert "pretrain toy_robot/no_inverse seed 0" in text and "pretrain toy_robot/dynamo seed 0" in text
     assert not (tmp_path / "r" / "data").exists()                            # nothing was run
     cfg, _ = R.pretrain_config(R.REPS["dynamo"], "toy_robot", 0, R.budget("mini"), n_views=1, action_dim=2)
-    assert cfg.dyn_center and cfg.method == "dynamo"                         # the toy preset, as on "toy"
+    assert cfg.preset == "toy" and cfg.method == "dynamo" and not cfg.dyn_center   # the toy preset: the paper's objective
 
 
 def test_centred_dynamo_row_differs_from_the_faithful_one_by_its_switch_only():

@@ -113,10 +113,11 @@ PRESETS.update({
     "allegro_ft": dict(obs_context=5, **_SIMSIAM, z_dim=32, **_T_6, **_FT),
 })
 # CPU-sized preset for the embedded toy world: the paper's Push-T values (ResNet18, SimSiam, z = 8, 6/6/120
-# transformers, lr 1e-4, clip 0.1, lambda 0.04) at a budget that fits the 10-minute quickstart on 2 cores
-# (500 steps of 16 windows x 5 frames, 40k frames), plus one switch that is not in the paper: dyn_center,
-# without which DynaMo collapses in direction at this budget (README, "Findings").
-PRESETS["toy"] = dict(PRESETS["pusht"], steps=500, batch_size=16, ckpt_every=100, dyn_center=True)
+# transformers, lr 1e-4, clip 0.1, lambda 0.04, the public covariance term) at a budget that fits the 10-minute
+# quickstart on 2 cores (500 steps of 16 windows x 5 frames, 40k frames). Before issue 11 it also switched on
+# dyn_center (the paper's printed covariance term collapsed directions); with the public term it is not needed: on
+# toy_fixed_arm an MLP on DynaMo's embeddings succeeds in 0.54 of 50 episodes without it, 0.52 with it (random init 0.38).
+PRESETS["toy"] = dict(PRESETS["pusht"], steps=500, batch_size=16, ckpt_every=100)
 
 ABLATIONS: dict[str, dict] = {
     "full": {},

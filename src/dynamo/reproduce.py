@@ -45,7 +45,10 @@ ENV_METRIC = {"pusht": "final_coverage_mean", "blockpush": "blocks_in_target_mea
 METRIC_LABEL = {"pusht": "final coverage (/1)", "blockpush": "blocks in target (/2)",
                 **{w: "success rate (/1)" for w in TOY_WORLDS}}
 PRETRAIN_PRESET = {"pusht": "pusht", "blockpush": "blockpush", **{w: "toy" for w in TOY_WORLDS}}
+# policy hyperparameter rows (each policy's PRESETS): "pusht" is the CPU budget a new user gets by default,
+# "pusht-paper" the paper's Tables 11-13 (what --scale paper runs)
 POLICY_PRESET = {"pusht": "pusht", "blockpush": "blockpush", **{w: None for w in TOY_WORLDS}}
+PAPER_POLICY_PRESET = dict(POLICY_PRESET, pusht="pusht-paper")
 ACTION_DIM = {"pusht": 2, "blockpush": 2, **{w: 2 for w in TOY_WORLDS}}
 PROPRIO_DIMS = {"pusht": 2, "blockpush": 2, **{w: 2 for w in TOY_WORLDS}}   # agent / effector x, y: first 2 state dims
 BLOCK_DIMS = {"pusht": [2, 3], "blockpush": [2, 3, 5, 6],                    # state dims of the block(s) position
@@ -184,6 +187,7 @@ MINI_BUDGETS: dict = {
     "mae_arch": "vit_tiny",        # MAE's ViT at CPU scale (ViT-B at paper scale)
     "pretrain_overrides": {},      # any PretrainConfig field for every method (e.g. {"lr": 3e-4})
     "policy": "mlp",               # Tables 1, 4-6 policy class (the paper: VQ-BeT)
+    "policy_preset": POLICY_PRESET,  # per env: the row of each policy's PRESETS the overrides apply to
     "policy_overrides": {          # per policy class: PolicyConfig fields (after the env preset)
         "mlp": dict(obs_horizon=2, pred_horizon=8, action_horizon=4, input_noise=0.05, lr=3e-4, steps=2000),
         "vqbet": dict(steps=3000, batch_size=256),
@@ -208,6 +212,7 @@ PAPER_BUDGETS: dict = {
     "mae_arch": "vit_b16",
     "pretrain_overrides": {},
     "policy": "vqbet",
+    "policy_preset": PAPER_POLICY_PRESET,
     "policy_overrides": {
         "vqbet": {"pusht": dict(epochs=5000), "blockpush": dict(epochs=300), "toy": dict(epochs=300),
                   "toy_robot": dict(epochs=300)},

@@ -3,7 +3,8 @@
 1. collect scripted demonstrations of the toy world (a small block, a large distracting arm)
 2. pretrain an encoder with DynaMo (preset ``toy``)
 3. probe DynaMo's encoder and a random-init one on held-out episodes: can they see the block?
-4. train a kNN policy on DynaMo's frozen embeddings, roll it out in the toy world, write a video
+4. train an MLP policy (action chunks) on DynaMo's frozen embeddings and on random init's, roll both out in the toy
+   world and print their success rates side by side; write videos
 
 Every stage is skipped when its output already exists, so an interrupted quickstart continues where it stopped.
 """
@@ -19,13 +20,15 @@ def add_parser(sub):
     p = sub.add_parser("quickstart", help="collect the toy world, pretrain DynaMo, probe it against random init",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default="quickstart", help="folder for data, runs and the report")
-    p.add_argument("--world", default="toy_robot", help="toy_robot (default: the large arm is the agent, as in Block "
-                   "Pushing) | toy (the arm swings on its own) | toy_jumpy")
+    p.add_argument("--world", default="toy_fixed_arm", help="toy_fixed_arm (default: the large arm is the agent's link, "
+                   "the target is fixed, as in Push-T; a policy solves it from state) | toy_fixed | toy_robot | toy | "
+                   "toy_jumpy")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--steps", type=int, default=None, help="pretraining steps (default: the toy preset's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-policy", action="store_true", help="stop after the probes")
+    p.add_argument("--eval-episodes", type=int, default=50, help="rollouts per policy")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
@@ -82,7 +85,9 @@ def run(args) -> int:
     print("\n" + summary["table"])
 
     if not args.no_policy:
-        summary["policy"] = _policy_stage(out, data, run_dir, args.image_size, args.world)
+        summary["policy"] = _policy_stage(out, data, run_dir, args.image_size, args.world, args.eval_episodes)
+        summary["table"] += "\n\n" + _policy_table(summary["policy"], args.world)
+        print("\n" + _policy_table(summary["policy"], args.world))
     summary["minutes"] = round((time.time() - t0) / 60, 1)
     write_json(out / "report.json", {k: v for k, v in summary.items() if k != "table"})
     (out / "report.md").write_text(summary["table"] + "\n")
@@ -134,8 +139,9 @@ def _summary(results: dict) -> dict:
     return {"probes": out, "table": "\n".join(rows)}
 
 
-def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, world: str, episodes: int = 20) -> dict:
-    """kNN (VINN) policy on DynaMo's frozen embeddings and on a random-init encoder's, rolled out in the toy world."""
+def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, world: str, episodes: int = 50) -> dict:
+    """An MLP policy with action chunks (the world's preset) on DynaMo's frozen embeddings and on a random-init
+    encoder's, each rolled out for the same seeded episodes of the toy world."""
     import functools
 
     from dynamo import load_policy
@@ -145,23 +151,29 @@ def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, world: 
 
     results = {}
     for name, spec in (("dynamo", str(run_dir)), ("random", "random")):
-        pol = out / "policies" / f"knn-{name}"
+        pol = out / "policies" / f"mlp-{name}"
         if not (pol / "policy.json").exists():
-            _say(f"4/4 fitting a kNN policy on {name} embeddings")
-            code = cli(["train-policy", "--encoder", spec, "--data", str(data), "--policy", "knn", "--out", str(pol),
-                        "--no-progress"])
+            _say(f"4/4 training an MLP policy on {name} embeddings")
+            code = cli(["train-policy", "--encoder", spec, "--data", str(data), "--policy", "mlp", "--env", world,
+                        "--out", str(pol), "--no-progress"])
             if code:
                 raise SystemExit(code)
-        path = out / f"rollouts_{name}.json"
+        path = out / f"rollouts_{name}_{episodes}.json"
         if path.exists():
             results[name] = json.loads(path.read_text())
             continue
-        _say(f"4/4 rolling out the {name} kNN policy for {episodes} {world} episodes"
+        _say(f"4/4 rolling out the {name} policy for {episodes} {world} episodes"
              + (f" (videos: {out / 'videos'})" if name == "dynamo" else ""))
         res = evaluate(world, functools.partial(load_policy, str(pol)), episodes, seed=0, workers=1, image_size=image_size,
                        video_dir=str(out / "videos") if name == "dynamo" else None, n_videos=2)
         results[name] = res["summary"]
         write_json(path, res["summary"])
-    for name, r in results.items():
-        _say(f"    {name}: success {r['success_rate']:.2f}, final block-target distance {r['final_distance_mean']:.3f}")
     return results
+
+
+def _policy_table(results: dict, world: str) -> str:
+    rows = [f"| policy on {world} (MLP, same seeded episodes) | success | final block-target distance |", "|---|---|---|"]
+    for name, r in results.items():
+        rows.append(f"| {name} embeddings | {r['success_rate']:.2f} ({round(r['success_rate'] * r['episodes'])}/"
+                    f"{r['episodes']}) | {r['final_distance_mean']:.3f} |")
+    return "\n".join(rows)

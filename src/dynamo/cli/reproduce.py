@@ -352,9 +352,10 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                                                       functools.partial(_probe, cell.spec, data, device, ppath), "",
                                                       deps, units=n_eps * px))
                     po = R.policy_overrides(b, pol, env, seed, proprio)
-                    pdir = out / "policies" / data.name / f"{key}-{pol}-s{seed}-{_short_hash([po, R.POLICY_PRESET[env]])}"
+                    ppreset = R.per_env(b, "policy_preset", env)
+                    pdir = out / "policies" / data.name / f"{key}-{pol}-s{seed}-{_short_hash([po, ppreset])}"
                     pst = runner.add(Stage("policy", f"{pol} policy on {env}/{row} seed {seed}", pdir / "policy.json",
-                                           functools.partial(_policy, data, cell.spec, pol, pdir, R.POLICY_PRESET[env],
+                                           functools.partial(_policy, data, cell.spec, pol, pdir, ppreset,
                                                              po, device, progress), pol, deps,
                                            units=po.get("steps")))
                     episodes, workers = int(R.per_env(b, "eval_episodes", env)), int(b["eval_workers"])

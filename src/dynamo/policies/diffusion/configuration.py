@@ -34,11 +34,13 @@ class DiffusionConfig(PolicyConfig):
     ema_max_decay: float = 0.9999
 
 
+_PUSHT_CPU = dict(obs_horizon=2, pred_horizon=16, action_horizon=8, batch_size=128, lr=1e-3,
+                  weight_decay=0.0, n_layer=2, n_emb=128, num_inference_steps=10)
 PRESETS = {
-    "pusht": dict(obs_horizon=2, pred_horizon=10, action_horizon=8, batch_size=256, lr=1e-4, weight_decay=0.0),
-    # CPU-sized variant used for the Push-T state reference runs (1 thread, minutes)
+    # Table 12 (the paper's Push-T row; --scale paper sets its 2,000 epochs)
+    "pusht-paper": dict(obs_horizon=2, pred_horizon=10, action_horizon=8, batch_size=256, lr=1e-4, weight_decay=0.0),
     # CPU-sized variant for the Push-T state reference runs (1 thread, minutes): a 2-layer net, Diffusion Policy's
     # own Push-T horizons (predict 16, execute 8), 10 DDPM inference steps (of the 100 trained) to keep rollouts short
-    "pusht-state": dict(obs_horizon=2, pred_horizon=16, action_horizon=8, batch_size=128, lr=1e-3,
-                        weight_decay=0.0, n_layer=2, n_emb=128, num_inference_steps=10),
+    "pusht-state": _PUSHT_CPU,
+    "pusht": _PUSHT_CPU,   # the default for Push-T: the CPU row (Diffusion Policy is far from solving it at this size)
 }

@@ -17,11 +17,15 @@ class KNNConfig(PolicyConfig):
 
 
 PRESETS = {
-    "pusht": dict(k=5, pred_horizon=8, action_horizon=8),
+    "pusht-paper": dict(k=5, pred_horizon=8, action_horizon=8),
     # Push-T state: 1-NN (averaging 5 neighbours hurt: they disagree about which side to push from), executing
     # 12-action chunks. On 140 scripted-expert demos, 50 episodes: chunk 8 -> 0.41, 12 -> 0.65, 16 -> 0.56 mean final
     # coverage (20 episodes: 20 -> 0.63, 24 -> 0.50, 32 -> 0.53); two stacked states instead of one did not help.
     "pusht-state": dict(k=1, pred_horizon=12, action_horizon=12),
+    # the default for Push-T (issue 11's CPU budget): the same row. On 100 expert demos at 64 px, ground-truth state:
+    # 0.47 mean final coverage (20 episodes, eval seed 0), 0.58 / 46% success (50 episodes, eval seed 1); chunks
+    # of 8: 0.60, of 16: 0.58 (50 episodes, eval seed 1)
+    "pusht": dict(k=1, pred_horizon=12, action_horizon=12),
     # toy_fixed, 100 expert demos: state k=5 chunk 4 -> 0.94 success (50 episodes; chunk 8 -> 0.84; k=1 chunk 4: 0.94);
     # random-init ResNet18 pixels k=5 chunk 4 -> 0.60 (20 episodes; k=1 -> 0.50). toy_fixed_arm: state 0.72 (50), pixels
     # 0.25 (20). The MLP preset does better on both.

@@ -41,7 +41,7 @@ class VQBeTConfig(PolicyConfig):
 PRESETS = {
     "kitchen": dict(batch_size=2048, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4),
     "blockpush": dict(batch_size=64, obs_horizon=3, pred_horizon=1, action_horizon=1, lr=1e-4, weight_decay=0.0),
-    "pusht": dict(batch_size=512, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5.5e-5, weight_decay=2e-4),
+    "pusht-paper": dict(batch_size=512, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5.5e-5, weight_decay=2e-4),
     "libero": dict(batch_size=64, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4,
                    goal_conditioned=True),
     # CPU-sized variant for the Push-T state reference runs (1 thread, minutes): smaller GPT, higher lr. 140 demos,
@@ -50,3 +50,5 @@ PRESETS = {
     "pusht-state": dict(batch_size=128, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5e-4, weight_decay=2e-4,
                         n_layer=3, n_head=4, n_embd=96, dropout=0.0, vqvae_steps=400, input_noise=0.05),
 }
+# the default for Push-T: the CPU row, with the 6k prior steps it was measured at
+PRESETS["pusht"] = dict(PRESETS["pusht-state"], steps=6000)
