@@ -53,7 +53,7 @@ def main():
         t_fit = (time.perf_counter() - t) / args.steps
         # the parts of one step, on the phase the loop trains first
         ph = pol.phases(args.steps)[0]
-        opt = torch.optim.AdamW(ph.params, lr=1e-4)
+        opt = torch.optim.AdamW(ph.params, lr=1e-4)           # the loop's optimiser (dynamo.policies.base.fit)
         gen = torch.Generator().manual_seed(0)
         idx = torch.randint(len(win), (min(cfg.batch_size, len(win)),), generator=gen)
         batch = pol.normalize_batch(win.batch(idx), train=True)

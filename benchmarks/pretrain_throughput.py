@@ -28,7 +28,7 @@ from dynamo.data.store import write_store
 from dynamo.data.windows import WindowBatches
 from dynamo.envs.toy import expert_episode
 from dynamo.ssl.dynamo import DynaMo
-from dynamo.train import make_adamw
+from dynamo.utils import make_adamw
 from dynamo.utils import bf16_supported
 
 

@@ -50,7 +50,7 @@ from dynamo import DynamoError
 from dynamo.config import PretrainConfig
 from dynamo.data.store import EpisodeStore
 from dynamo.data.windows import WindowBatches, split_episodes
-from dynamo.utils import bf16_supported, write_json
+from dynamo.utils import bf16_supported, make_adamw, write_json
 
 
 def lr_factor(step: int, total: int, warmup: int, schedule: str) -> float:
@@ -60,16 +60,6 @@ def lr_factor(step: int, total: int, warmup: int, schedule: str) -> float:
         return (step + 1) / warmup
     progress = (step - warmup) / max(1, total - warmup)
     return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
-
-
-def make_adamw(params, lr: float, betas=(0.9, 0.999), weight_decay: float = 0.0) -> torch.optim.Optimizer:
-    """AdamW with the fused kernel where this torch has it for the device (on 2 CPU cores the step of ResNet18 +
-    the two transformers takes 15 ms fused against 63 ms unfused), else the default implementation."""
-    params = list(params)
-    try:
-        return torch.optim.AdamW(params, lr=lr, betas=betas, weight_decay=weight_decay, fused=True)
-    except (RuntimeError, TypeError, ValueError):
-        return torch.optim.AdamW(params, lr=lr, betas=betas, weight_decay=weight_decay)
 
 
 # ---- checkpoints: safetensors for tensors, JSON for everything else (nothing pickled is ever loaded) --------
