@@ -353,7 +353,7 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                                                       deps, units=n_eps * px))
                     po = R.policy_overrides(b, pol, env, seed, proprio)
                     ppreset = R.per_env(b, "policy_preset", env)
-                    pdir = out / "policies" / data.name / f"{key}-{pol}-s{seed}-{_short_hash([po, ppreset])}"
+                    pdir = out / "policies" / data.name / f"{key}-{pol}-s{seed}-{_short_hash([po, ppreset, _preset_row(pol, ppreset)])}"
                     pst = runner.add(Stage("policy", f"{pol} policy on {env}/{row} seed {seed}", pdir / "policy.json",
                                            functools.partial(_policy, data, cell.spec, pol, pdir, ppreset,
                                                              po, device, progress), pol, deps,
@@ -413,6 +413,16 @@ def _probe(spec, data, device, path):
     from dynamo.utils import write_json
 
     write_json(path, probe(spec, data, device=device))      # embeddings cached beside the store, shared with policies
+
+
+def _preset_row(policy: str, preset) -> dict:
+    """The policy's preset row as it is now (part of the policy folder's key: a row whose values change is retrained)."""
+    import importlib
+
+    from dynamo.policies.base import policy_class
+
+    mod = importlib.import_module(policy_class(policy).config_class.__module__)
+    return dict(getattr(mod, "PRESETS", {}).get(preset, {}))
 
 
 def _policy(data, spec, policy, pdir, preset, overrides, device, progress):
