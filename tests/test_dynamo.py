@@ -143,7 +143,10 @@ def test_segments_equal_encoding_each_window_separately(cov_views):
     frames = torch.randint(0, 255, (S, L, 2, 3, 16, 16), dtype=torch.uint8)
     valid = torch.ones(S, L - h + 1, dtype=torch.bool)
     valid[2, 3:] = False                                      # the last segment runs past its episode's end
-    out = m({"frames": frames, "valid": valid})
+    index = torch.nonzero(valid.reshape(-1)).squeeze(1)      # what the loader also sends (no host sync on CUDA)
+    assert m({"frames": frames, "valid": valid})["loss"].item() == pytest.approx(
+        m({"frames": frames, "valid": valid, "window_index": index})["loss"].item(), abs=1e-7)
+    out = m({"frames": frames, "valid": valid, "window_index": index})
     out["loss"].backward()
     g_seg = [p.grad.clone() for p in m.parameters()]
     m.zero_grad()

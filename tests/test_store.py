@@ -116,6 +116,7 @@ def test_segments_cover_every_window_once_per_epoch(tmp_path):
     for step in range(wb.steps_per_epoch):
         b = wb.load(wb.batch(step))
         assert b["frames"].shape == (2, L, 1, 3, 8, 8) and b["valid"].shape == (2, L - W + 1)
+        assert b["window_index"].tolist() == np.flatnonzero(b["valid"].numpy().reshape(-1)).tolist()
         for st, ok in zip(wb.starts[wb.batch(step)], b["valid"].numpy()):
             seen += [int(st) + j for j in np.flatnonzero(ok)]
     assert sorted(seen) == window_starts(s, np.arange(4), W).tolist()   # every window once

@@ -140,7 +140,8 @@ class WindowBatches:
 
     def load(self, ids: np.ndarray) -> dict:
         """{"frames": (S, L, V, 3, H, W) uint8 torch tensor (NHWC strides), "action"/"state": (S, L, k) float32,
-        and, when some window runs past its episode, "valid": (S, L - W + 1) bool}; on ``self.device`` when the
+        and, when some window runs past its episode, "valid": (S, L - W + 1) bool and "window_index": (N,) int64,
+        the flat indices of the valid windows}; on ``self.device`` when the
         frames are held there, else on the CPU."""
         starts, last = self.starts[ids], self.last[ids]
         steps = np.minimum(starts[:, None] + np.arange(self.segment)[None, :], last[:, None])   # (S, L)
@@ -157,9 +158,11 @@ class WindowBatches:
             out.update({k: torch.from_numpy(self.arrays[k][steps]) for k in self.keys})
         if self.segment > self.window:
             # window j of a segment covers frames start+j .. start+j+W-1; valid when that end is in the episode
-            valid = torch.from_numpy(starts[:, None] + np.arange(self.segment - self.window + 1)[None, :]
-                                     + self.window - 1 <= last[:, None])
-            out["valid"] = self._to_device(valid) if self.on_device else valid
+            valid = starts[:, None] + np.arange(self.segment - self.window + 1)[None, :] + self.window - 1 <= last[:, None]
+            # and their flat indices, so the objective gathers them without a device-to-host sync (a boolean mask
+            # needs one on CUDA)
+            for k, v in (("valid", valid), ("window_index", np.flatnonzero(valid.reshape(-1)))):
+                out[k] = self._to_device(torch.from_numpy(v)) if self.on_device else torch.from_numpy(v)
         return out
 
     def _to_device(self, t: torch.Tensor) -> torch.Tensor:

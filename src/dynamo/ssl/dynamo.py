@@ -98,17 +98,20 @@ class DynaMo(Objective):
         """q: (N, h, d) -> z (N, h-1, m); z_t is the output at position t+1 (it has seen s_t and s_{t+1})."""
         return self.inverse_dynamics(s)[:, 1:]
 
-    def windows(self, x: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
-        """(S, L, V, d) per-frame embeddings of segments -> (N, h, V, d), every valid window of h frames."""
-        S, L, V, d = x.shape
+    def windows(self, x: torch.Tensor, valid: torch.Tensor | None, index: torch.Tensor | None = None) -> torch.Tensor:
+        """(S, L, V, d) per-frame embeddings of segments -> (N, h, V, d), every valid window of h frames
+        (``index``: their flat indices, gathered without a host sync; else the boolean ``valid``; else all)."""
         w = x.unfold(1, self.window, 1)                       # (S, L-h+1, V, d, h)
         w = w.permute(0, 1, 4, 2, 3).flatten(0, 1)            # (S (L-h+1), h, V, d)
+        if index is not None:
+            return w.index_select(0, index)
         return w if valid is None else w[valid.reshape(-1)]
 
     def forward(self, batch: dict) -> dict:
         o = batch["frames"]                                   # (S, L, V, 3, H, W) uint8, L >= h
         valid = batch.get("valid")                            # (S, L-h+1) bool, or None: all windows valid
-        s = self.windows(self.encode_frames(o).float(), valid)  # each frame encoded once -> (B windows, h, V, d)
+        index = batch.get("window_index")                     # (B,) flat indices of the valid windows, or None
+        s = self.windows(self.encode_frames(o).float(), valid, index)  # each frame encoded once -> (B, h, V, d)
         B, h, V, d = s.shape
         s_views = s.permute(0, 2, 1, 3).reshape(B * V, h, d)  # views folded into the batch: (B V, h, d)
 
@@ -117,7 +120,7 @@ class DynaMo(Objective):
             s_star = s_views
         elif self.target_encoder is not None:
             with torch.no_grad():
-                s_bar = self.windows(self.encode_frames(o, self.target_encoder).float(), valid)
+                s_bar = self.windows(self.encode_frames(o, self.target_encoder).float(), valid, index)
             s_star = s_bar.permute(0, 2, 1, 3).reshape(B * V, h, d)
         else:
             s_star = s_views.detach()                         # SimSiam: sg(s)
