@@ -128,6 +128,12 @@ def test_budgets_equal_images_seen():
         assert seen[m] == split["steps"] * split["batch"] * per
         assert b["pretrain_images"] <= seen[m] < b["pretrain_images"] + split["batch"] * per
     assert seen["dynamo"] == b["pretrain_images"]
+    # frame reuse: each frame of a segment is encoded once, so a step of frames_per_step images holds more windows
+    bs = R.budget("mini", {"pretrain_overrides": {"segment_len": 16}})
+    cfg, window = R.pretrain_config(R.REPS["dynamo"], "pusht", 0, bs, n_views=1, action_dim=2)
+    split = R.budget_split(cfg, window, 1)
+    assert cfg.segment_len == 16 and split["segments"] == bs["frames_per_step"] // 16 == 3
+    assert cfg.batch_size == 3 * (16 - window + 1) and split["images"] == cfg.steps * 3 * 16 >= bs["pretrain_images"]
     mae, _ = R.pretrain_config(R.REPS["mae"], "pusht", 0, b, 1, 2)
     assert mae.arch == b["mae_arch"] and mae.arch_kwargs["img_size"] == b["image_size"]["pusht"]
     abl, _ = R.pretrain_config(R.REPS["no_cov"], "toy", 0, b, 1, 2)

@@ -266,6 +266,12 @@ def images_per_sample(method: str, window: int) -> int:
     return ENCODER_IMAGES_PER_SAMPLE.get(method, int(window))
 
 
+def segment_of(cfg, window: int) -> int | None:
+    """L when the row trains on segments of L frames (DynaMo with segment_len > its window), else None."""
+    seg = cfg.segment_len
+    return int(seg) if cfg.method == "dynamo" and seg and seg > window else None
+
+
 def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action_dim: int,
                     weights: dict | None = None):
     """(PretrainConfig, window) of an ssl row: env preset, the method's DEFAULTS, ablation, and the scale's budget
@@ -297,9 +303,15 @@ def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action
     cfg = make_config(preset, overrides, ablation=rep.ablation)
     window = build_objective(cfg, n_views=n_views, action_dim=action_dim).window
     if b.get("pretrain_images"):
-        per_sample = images_per_sample(rep.method, window) * n_views
-        batch = max(1, int(b["frames_per_step"]) // per_sample)
-        steps = max(1, math.ceil(int(b["pretrain_images"]) / (batch * per_sample)))
+        seg = segment_of(cfg, window)
+        if seg:   # segments of L frames, each encoded once: frames_per_step // (L x views) segments a step
+            segments = max(1, int(b["frames_per_step"]) // (seg * n_views))
+            batch, per_step = segments * (seg - window + 1), segments * seg * n_views
+        else:
+            per_sample = images_per_sample(rep.method, window) * n_views
+            batch = max(1, int(b["frames_per_step"]) // per_sample)
+            per_step = batch * per_sample
+        steps = max(1, math.ceil(int(b["pretrain_images"]) / per_step))
         cfg = make_config(preset, {**overrides, "batch_size": batch, "steps": steps}, ablation=rep.ablation)
     return cfg, window
 
@@ -309,8 +321,14 @@ def budget_split(cfg, window: int, n_views: int) -> dict:
     is the frames each sample holds), or epochs (paper)."""
     ips = images_per_sample(cfg.method, window)
     d = {"batch": int(cfg.batch_size), "window": int(window), "per_sample": ips, "views": int(n_views)}
+    seg = segment_of(cfg, window)
+    if seg:   # batch counts windows; a step encodes its segments' frames once
+        per = seg - window + 1
+        segments = max(1, int(round(int(cfg.batch_size) / per)))
+        d.update(segment_len=seg, segments=segments, per_sample=seg, batch=segments)
+        ips = seg
     if cfg.steps:
-        d.update(steps=int(cfg.steps), images=int(cfg.steps) * int(cfg.batch_size) * ips * int(n_views))
+        d.update(steps=int(cfg.steps), images=int(cfg.steps) * int(d["batch"]) * ips * int(n_views))
     else:
         d["epochs"] = cfg.epochs
     return d
