@@ -13,8 +13,8 @@ def add_parser(sub):
     p.add_argument("--out", required=True, help="policy folder to write")
     p.add_argument("--env", default=None, help="environment the policy is for (pusht, blockpush, ...): recorded, and the default preset")
     p.add_argument("--preset", default=None,
-                   help="hyperparameter row: pusht, blockpush, kitchen, libero (Tables 11-13), or pusht-state (CPU-sized "
-                        "runs on Push-T state); default: --env")
+                   help="hyperparameter row: pusht (a CPU budget: ground-truth state reaches >= 0.5 on 100 demos), "
+                        "pusht-paper, blockpush, kitchen, libero (Tables 11-13), toy_fixed, toy_fixed_arm; default: --env")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--epochs", type=int, default=None)
     g.add_argument("--steps", type=int, default=None)
