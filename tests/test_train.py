@@ -55,19 +55,24 @@ def test_resume_equals_uninterrupted_run(toy_store, tmp_path, segment_len):
         assert torch.equal(a[k], b[k]), k
 
 
-def test_nan_loss_stops_with_a_clear_error_and_keeps_the_checkpoint(toy_store, tmp_path):
-    t = Trainer(cfg(steps=5, ckpt_every=2), toy_store.path, tmp_path / "run", progress=False)
-    real_forward = t.objective.forward
+def _nan_loss_at_call(trainer, n: int) -> None:
+    """Make the objective's n-th forward call return a NaN loss."""
+    real_forward = trainer.objective.forward
     calls = {"n": 0}
 
     def forward(batch):
         calls["n"] += 1
         out = real_forward(batch)
-        if calls["n"] == 3:
+        if calls["n"] == n:
             out["loss"] = out["loss"] * float("nan")
         return out
-    t.objective.forward = forward
-    t.model = t.objective
+    trainer.objective.forward = forward
+    trainer.model = trainer.objective
+
+
+def test_nan_loss_stops_with_a_clear_error_and_keeps_the_checkpoint(toy_store, tmp_path):
+    t = Trainer(cfg(steps=5, ckpt_every=2), toy_store.path, tmp_path / "run", progress=False)
+    _nan_loss_at_call(t, 3)
     with pytest.raises(DynamoError, match=r"loss is nan at step 2.*step-0000002.*untouched"):
         t.fit()
     ck = tmp_path / "run" / "ckpt" / "step-0000002" / "model.safetensors"
@@ -285,17 +290,7 @@ def test_nan_guard_lazy_path_reports_the_step(toy_store, tmp_path, monkeypatch, 
     monkeypatch.setattr(torch.cuda, "Event", Event)
     t = Trainer(cfg(steps=6, ckpt_every=2), toy_store.path, tmp_path / "run", progress=False)
     t.guard.lazy = lazy
-    real_forward = t.objective.forward
-    calls = {"n": 0}
-
-    def forward(batch):
-        calls["n"] += 1
-        out = real_forward(batch)
-        if calls["n"] == 4:   # step 3: with the lazy check, found at step 4 (before the checkpoint of step 4)
-            out["loss"] = out["loss"] * float("nan")
-        return out
-    t.objective.forward = forward
-    t.model = t.objective
+    _nan_loss_at_call(t, 4)   # step 3: with the lazy check, found at step 4 (before the checkpoint of step 4)
     with pytest.raises(DynamoError, match=r"loss is nan at step 3.*step-0000002.*untouched"):
         t.fit()
     assert json.loads((tmp_path / "run" / "ckpt" / "LATEST").read_text())["step"] == 2
