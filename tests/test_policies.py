@@ -194,7 +194,7 @@ def test_deploy_with_pixel_encoder_matches_cache(tmp_path, toy_store):
 def test_unknown_settings_are_user_errors():
     from dynamo import DynamoError
 
-    with pytest.raises(DynamoError, match="unknown setting"):
+    with pytest.raises(DynamoError, match="unknown mlp setting hiden_dim"):
         make_config("mlp", None, hiden_dim=3)
     with pytest.raises(DynamoError, match="no preset"):
         make_config("mlp", "nope", strict=True)
@@ -203,3 +203,30 @@ def test_unknown_settings_are_user_errors():
         make_config("bet", None)
     with pytest.raises(DynamoError, match="action_horizon"):
         make_policy("mlp", make_config("mlp", None, obs_dim=2, action_dim=2, pred_horizon=4, action_horizon=6))
+
+
+def test_knn_proprio_share_decides_the_neighbour():
+    """kNN with proprio_share: the last k dims carry that share of the distance (Push-T: the agent position)."""
+    rng = np.random.default_rng(0)
+    N, De = 40, 30
+    emb = rng.normal(size=(N, De)).astype(np.float32)
+    pro = rng.normal(size=(N, 2)).astype(np.float32)
+    feats = np.concatenate([emb, pro], 1)
+    acts = np.arange(N, dtype=np.float32)[:, None]                 # the action names its frame
+    i, j = 3, 17
+    pro[j] = pro[i] + 2.0                                          # frames i and j: agent positions far apart
+    feats = np.concatenate([emb, pro], 1)
+    q = torch.as_tensor(np.concatenate([emb[j], pro[i]]))[None, None]   # frame j's embedding, frame i's proprio
+    picked = {}
+    for share in (None, 0.9):
+        pol = build("knn", feats, acts, pred_horizon=1, action_horizon=1, proprio_dims=2, proprio_share=share)
+        pol.prepare(Windows(feats, acts, np.array([N]), 1, 1))
+        picked[share] = round(float(pol.act_chunk(q)[0, 0, 0]))
+    assert picked[None] == j            # 30 matching embedding dims outweigh 2 proprio dims
+    assert picked[0.9] == i             # with 90% of the distance on proprio, the agent position decides
+    # the share holds on average: scaled proprio dims carry s / (1 - s) of the embedding dims' squared distance
+    pol = build("knn", feats, acts, pred_horizon=1, action_horizon=1, proprio_dims=2, proprio_share=0.5)
+    pol.prepare(Windows(feats, acts, np.array([N]), 1, 1))
+    d = (pol.keys[:, None] - pol.keys[None]) ** 2                   # (N, N, D)
+    ratio = float(d[..., -2:].sum() / d[..., :-2].sum())
+    assert 0.7 < ratio < 1.4, ratio

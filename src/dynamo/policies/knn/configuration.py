@@ -14,6 +14,12 @@ class KNNConfig(PolicyConfig):
     action_horizon: int = 8
     k: int = 5
     temperature: float = 1.0    # weights = softmax(-distance / temperature), distance in z-scored feature space
+    proprio_share: float | None = None  # with proprio_dims k > 0: the share of the squared distance that the k
+                                # proprioception dims carry (0.5: as much as the whole embedding); None: each z-scored
+                                # dim counts once, so k = 2 dims weigh little beside a 512-dim embedding
+
+    # steps >= 0: kNN does not train, so 0 steps is fine
+    RULES = {"k": ">= 1", "temperature": "> 0", "proprio_share": "(0, 1)", "steps": ">= 0"}
 
 
 PRESETS = {
