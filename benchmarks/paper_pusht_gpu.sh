@@ -130,9 +130,11 @@ print(f"expected: {hms} for the {e['total_steps'] - done} steps left of {e['tota
       f"({e['sec_per_step'] * 1e3:.1f} ms/step on {e['device']}, measured before the first run)")
 EOF
   fi
-  # 3. pretraining: resumes from the last checkpoint; with --time-limit it stops there resumably (exit 0)
+  # 3. pretraining: resumes from the last checkpoint (a run with none yet starts afresh: --resume never starts
+  #    over); with --time-limit it stops there resumably (exit 0)
   t0=$(now)
-  "$PY" -m dynamo pretrain "${TRAIN[@]}" --resume ${LIMIT:+--time-limit "$LIMIT"} $PROGRESS --json \
+  if [ -f "$OUT/run/ckpt/LATEST" ]; then CONTINUE=--resume; else CONTINUE=--overwrite; fi
+  "$PY" -m dynamo pretrain "${TRAIN[@]}" "$CONTINUE" ${LIMIT:+--time-limit "$LIMIT"} $PROGRESS --json \
     | tee "$OUT/.pretrain.out"
   record pretrain "$t0" "$OUT/.pretrain.out"
 else

@@ -69,9 +69,10 @@ def _png(img: np.ndarray) -> bytes:
     return b.getvalue()
 
 
-def _features(cams, da, ds, fps, image_dtype):
-    h, w = H, W
-    f = {c: {"dtype": image_dtype, "shape": [h, w, 3], "names": ["height", "width", "channels"]} for c in cams}
+def _features(cams, da, ds, fps, image_dtype, sizes=None):
+    sizes = sizes or [(H, W)] * len(cams)
+    f = {c: {"dtype": image_dtype, "shape": [h, w, 3], "names": ["height", "width", "channels"]}
+         for c, (h, w) in zip(cams, sizes)}
     f["action"] = {"dtype": "float32", "shape": [da], "names": [f"a{i}" for i in range(da)]}
     f["observation.state"] = {"dtype": "float32", "shape": [ds], "names": [f"s{i}" for i in range(ds)]}
     for k in ("timestamp",):
@@ -97,7 +98,7 @@ def _rows_table(ep, e, start_index, cams, image_dtype):
     }
     if image_dtype == "image":  # HF datasets Image feature: struct {bytes, path}
         for v, c in enumerate(cams):
-            cols[c] = pa.array([{"bytes": _png(ep["frames"][t, v]), "path": f"frame_{t:06d}.png"} for t in range(T)],
+            cols[c] = pa.array([{"bytes": _png(view(ep, v)[t]), "path": f"frame_{t:06d}.png"} for t in range(T)],
                                type=pa.struct([("bytes", pa.binary()), ("path", pa.string())]))
     return pa.table(cols)
 
@@ -106,19 +107,29 @@ FPS = 10
 CAMS = ["observation.images.top", "observation.images.wrist"]
 
 
-def make_lerobot_v21(root, lengths=(12, 9, 15), image_dtype="video", seed=0, codec="libx264") -> list[dict]:
-    """LeRobot v2.1: data/chunk-000/episode_000000.parquet, videos/chunk-000/<key>/episode_000000.mp4."""
+def view(ep: dict, v: int) -> np.ndarray:
+    """Camera ``v`` of an episode: ep["views"][v] where cameras differ in size, else ep["frames"][:, v]."""
+    return ep["views"][v] if "views" in ep else ep["frames"][:, v]
+
+
+def make_lerobot_v21(root, lengths=(12, 9, 15), image_dtype="video", seed=0, codec="libx264", sizes=None) -> list[dict]:
+    """LeRobot v2.1: data/chunk-000/episode_000000.parquet, videos/chunk-000/<key>/episode_000000.mp4.
+    ``sizes`` [(h, w) per camera]: cameras of different sizes (each episode then has "views", not "frames")."""
     import pyarrow.parquet as pq
 
     root = Path(root)
     eps = make_episodes(lengths, n_views=len(CAMS), seed=seed)
+    if sizes:
+        for e, ep in enumerate(eps):
+            ep["views"] = [smooth_frames(len(ep["action"]), seed * 100 + e * 10 + v, h, w) for v, (h, w) in enumerate(sizes)]
+            del ep["frames"]
     info = {
         "codebase_version": "v2.1", "robot_type": "test", "total_episodes": len(eps), "total_frames": int(sum(lengths)),
         "total_tasks": 1, "total_videos": len(eps) * len(CAMS) if image_dtype == "video" else 0, "total_chunks": 1,
         "chunks_size": 1000, "fps": FPS, "splits": {"train": f"0:{len(eps)}"},
         "data_path": "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
         "video_path": "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4" if image_dtype == "video" else None,
-        "features": _features(CAMS, eps[0]["action"].shape[1], eps[0]["state"].shape[1], FPS, image_dtype),
+        "features": _features(CAMS, eps[0]["action"].shape[1], eps[0]["state"].shape[1], FPS, image_dtype, sizes),
     }
     (root / "meta").mkdir(parents=True)
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
@@ -133,7 +144,7 @@ def make_lerobot_v21(root, lengths=(12, 9, 15), image_dtype="video", seed=0, cod
         index += len(ep["action"])
         if image_dtype == "video":
             for v, c in enumerate(CAMS):
-                write_mp4(root / info["video_path"].format(episode_chunk=0, video_key=c, episode_index=e), ep["frames"][:, v], FPS, codec)
+                write_mp4(root / info["video_path"].format(episode_chunk=0, video_key=c, episode_index=e), view(ep, v), FPS, codec)
     return eps
 
 

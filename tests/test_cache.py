@@ -60,3 +60,72 @@ def test_state_encoder_and_proprio(toy_store):
     feats_p, info_p = store_features(toy_store, "state", proprio_dims=2)
     assert feats_p.shape[1] == feats.shape[1] + 2 and np.array_equal(feats_p[:, -2:], feats[:, :2])
     assert info_p["image_size"] == [32, 32] and info_p["n_views"] == 1
+
+
+def _store(path, seed, overwrite=False):
+    from dynamo.data.store import write_store
+
+    rng = np.random.default_rng(seed)
+    eps = [{"frames": rng.integers(0, 255, (6, 1, 16, 16, 3), dtype=np.uint8), "action": np.zeros((6, 2), np.float32)}
+           for _ in range(3)]
+    return write_store(path, eps, overwrite=overwrite)
+
+
+def test_a_replaced_dataset_of_the_same_shape_is_encoded_again(tmp_path):
+    """Issue 13: the key covers the frames' bytes, so a store replaced by another of the same shape (same episode
+    boundaries, same views) does not reuse the old embeddings."""
+    enc = load_encoder(str(make_run(tmp_path / "run", 0)))
+    a = _store(tmp_path / "d", seed=0)
+    za = embed_store(a, enc)
+    key_a = cache_path(a, enc)
+    b = _store(tmp_path / "d", seed=1, overwrite=True)           # same shape, other frames
+    assert list(b.episode_ends) == list(a.episode_ends)
+    assert cache_path(b, enc) != key_a
+    zb = embed_store(b, enc)
+    assert not np.allclose(za, zb)
+    assert np.allclose(zb[:4], encode_frames(enc, b.frames(0, 4)), atol=1e-5)
+    # one changed frame is enough
+    import zarr
+
+    zarr.open_group(str(b.path), mode="r+")["data/img"][17] = 0
+    assert cache_path(b, enc) != cache_path(_store(tmp_path / "e", seed=1), enc)
+
+
+def test_an_unwritable_cache_folder_falls_back_with_one_line(tmp_path, monkeypatch, capsys):
+    """A dataset whose folder cannot take the cache (read-only; here a file stands where the cache folder goes, which
+    fails for root too) is cached in the user's cache instead, with one line saying so; if that fails too, the
+    embeddings are computed uncached, again with one line, and never a traceback."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    enc = load_encoder(str(make_run(tmp_path / "run", 0)))
+    s = _store(tmp_path / "d", seed=0)
+    cache_dir(s).write_text("in the way")
+    capsys.readouterr()
+    z = embed_store(s, enc)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot be written beside the dataset" in err[0] and str(tmp_path / "xdg") in err[0]
+    assert list((tmp_path / "xdg").rglob("*.npy"))
+    calls = []
+    import dynamo.policies.cache as cache
+
+    monkeypatch.setattr(cache, "encode_frames", lambda *a, **k: calls.append(1))
+    assert np.array_equal(embed_store(s, enc), z) and not calls   # read back from the fallback
+    monkeypatch.undo()
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "d.embeddings" / "x"))  # under the file: fails too
+    capsys.readouterr()
+    assert np.allclose(embed_store(s, enc), z, atol=1e-6)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not cached" in err[0]
+
+
+def test_fingerprint_streams_chunks_and_names_a_missing_one(tmp_path):
+    import pytest
+
+    from dynamo import DynamoError
+    from dynamo.data.store import EpisodeStore
+
+    s = _store(tmp_path / "d", seed=0)
+    assert s.fingerprint() == EpisodeStore(s.path).fingerprint() == _store(tmp_path / "d2", seed=0).fingerprint()
+    assert s.fingerprint() != _store(tmp_path / "d3", seed=1).fingerprint()
+    (s.path / "data" / "img" / "0.0.0.0").unlink()
+    with pytest.raises(DynamoError, match=r"data/img: chunk 0\.0\.0\.0 \(rows 0-17\) is missing"):
+        EpisodeStore(s.path)

@@ -192,3 +192,69 @@ def test_killed_before_the_first_episode_starts_afresh(tmp_path, monkeypatch):
     assert (tmp_path / "d.partial").exists() and not (tmp_path / "d").exists()
     store = C.collect("toy", 2, image_size=8, out=tmp_path / "d", progress=False)
     assert store.n_episodes == 2
+
+
+def test_a_kill_at_any_write_then_rerun_gives_the_same_store(tmp_path, monkeypatch):
+    """`collect` killed at each of its file writes (issue 13: zarr grows episode_ends' shape before it writes the
+    value, and the old resume cut every array to 0 rows): rerunning it gives a store identical, file for file, to
+    an uninterrupted collection, seeds included."""
+    from kill_points import Killed, count_writes, files, kill_at, no_leftovers
+
+    monkeypatch.setattr(C, "env_module", lambda name: _fake_module())
+    monkeypatch.setattr(C, "_episode", lambda module, seed, size: (seed, _fake_module().expert_episode(seed, size)))
+    writes = []
+    with count_writes(monkeypatch, writes):
+        ref = C.collect("toy", 3, image_size=8, out=tmp_path / "ref", progress=False)
+    want = files(ref.path)
+    assert len(writes) > 20
+    for k in range(len(writes)):
+        out = tmp_path / f"k{k}"
+        with pytest.raises(Killed):
+            with kill_at(monkeypatch, k):
+                C.collect("toy", 3, image_size=8, out=out, progress=False)
+        C.collect("toy", 3, image_size=8, out=out, progress=False)
+        assert files(out) == want, f"killed at write {k} ({writes[k]})"
+        assert no_leftovers(out)
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_workers_die_with_a_sigkilled_parent(tmp_path):
+    """A parent running `worker_pool(2)` is SIGKILLed while both workers are busy: they are gone within seconds
+    (PR_SET_PDEATHSIG), not left to run their episodes to the end."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from kill_points import alive
+
+    tests = str(Path(__file__).parent)
+    code = ("import sys, time; from dynamo.data.collect import worker_pool; import kill_points\n"
+            "with worker_pool(2) as pool:\n"
+            f"    fs = [pool.submit(kill_points.touch_and_sleep, {str(tmp_path)!r}) for _ in range(2)]\n"
+            "    time.sleep(600)\n")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([tests, os.environ.get("PYTHONPATH", "")])}
+    parent = subprocess.Popen([sys.executable, "-c", code], env=env)
+    workers = []
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and len(workers) < 2:
+            assert parent.poll() is None, "the parent ended early"
+            workers = [int(p.name) for p in tmp_path.iterdir() if p.name.isdigit()]
+            time.sleep(0.1)
+        assert len(workers) == 2 and all(alive(w) for w in workers)
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait()
+        deadline = time.time() + 10
+        while time.time() < deadline and any(alive(w) for w in workers):
+            time.sleep(0.1)
+        assert not any(alive(w) for w in workers), "worker processes outlived their SIGKILLed parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        for w in workers:
+            if alive(w):
+                os.kill(w, signal.SIGKILL)

@@ -247,16 +247,48 @@ def test_lerobot_v30_missing_offsets(root):
     _fails("lerobot", d, root / "v30bad.out", r"file-000\.parquet: no column 'videos/observation\.images\.top/from_timestamp'")
 
 
-def test_cameras_of_different_sizes_need_image_size(root):
+def test_cameras_of_different_sizes_are_resized_to_the_largest(root, capsys):
+    """Issue 13: cameras of different sizes no longer need --image-size: every camera is resized to the largest
+    one's size, with one line saying so; --image-size still chooses."""
     import h5py
 
     p = root / "sizes.hdf5"
     F.make_robomimic(p, lengths=(4,))
     with h5py.File(p, "r+") as f:
+        small = np.random.default_rng(0).integers(0, 255, (4, 16, 16, 3), dtype=np.uint8)
         del f["data/demo_0/obs/robot0_eye_in_hand_image"]
-        f["data/demo_0/obs/robot0_eye_in_hand_image"] = np.zeros((4, 16, 16, 3), np.uint8)
-    _fails("hdf5", p, root / "sizes.out", r"different image sizes .* pass --image-size")
-    assert import_dataset("hdf5", p, root / "sizes.out", image_size=16, progress=False).image_shape == (16, 16)
+        f["data/demo_0/obs/robot0_eye_in_hand_image"] = small
+        big = f["data/demo_0/obs/agentview_image"][:]
+    capsys.readouterr()
+    s = import_dataset("hdf5", p, root / "sizes.out", progress=False)
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "note" in ln]
+    assert len(err) == 1 and f"largest, {F.H}x{F.W}" in err[0]
+    assert s.image_shape == (F.H, F.W) and s.attrs["image_size"] == [F.H, F.W]
+    from dynamo.data.formats._common import resize_frames
+
+    np.testing.assert_array_equal(s.frames(0, 4)[:, 0], big)
+    np.testing.assert_array_equal(s.frames(0, 4)[:, 1], resize_frames(small, (F.H, F.W)))
+    assert import_dataset("hdf5", p, root / "sizes16.out", image_size=16, progress=False).image_shape == (16, 16)
+
+
+def test_lerobot_cameras_64_and_48_resized_to_64_intact(root, capsys):
+    """A LeRobot dataset with a 64x64 and a 48x48 camera imports by default: frames of the 64 camera, states and
+    actions come through bit for bit, the 48 camera is resized to 64x64, and one line says so."""
+    from dynamo.data.formats._common import resize_frames
+
+    eps = F.make_lerobot_v21(root / "lr_sizes", lengths=(5, 4), image_dtype="image", sizes=[(64, 64), (48, 48)])
+    capsys.readouterr()
+    assert main(["import", "lerobot", str(root / "lr_sizes"), "--out", str(root / "lr_sizes.out"), "--no-progress"]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and "resized to the largest, 64x64" in err[0] and "48x48" in err[0], err
+    s = EpisodeStore(root / "lr_sizes.out")
+    assert s.image_shape == (64, 64) and s.n_episodes == 2
+    for e, ep in enumerate(eps):
+        got = s.episode(e)
+        np.testing.assert_array_equal(got["frames"][:, 0], ep["views"][0])
+        np.testing.assert_array_equal(got["frames"][:, 1], resize_frames(ep["views"][1], (64, 64)))
+        np.testing.assert_array_equal(got["action"], ep["action"])
+        np.testing.assert_array_equal(got["state"], ep["state"])
 
 
 def test_cli_error_is_one_line_exit_2(root, capsys):

@@ -98,7 +98,8 @@ def test_workflow_end_to_end(workflow, capsys):
     true = w["demos"][4]["action"]
     assert np.isclose(r["per_episode"][0]["baseline_mse"], ((true - train_mean) ** 2).mean(), rtol=1e-5)
     # plots: real PNGs, one per held-out episode + the per-dimension summary; nothing temporary left behind
-    files = sorted(p.name for p in w["report"].iterdir())
+    # (and the mark of the folder eval-offline made, dynamo.outputs)
+    files = sorted(p.name for p in w["report"].iterdir() if p.name != ".dynamo-output.json")
     assert files == ["episode_004.png", "episode_005.png", "mse_per_dim.png", "report.json"]
     for f in files[:3]:
         assert (w["report"] / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

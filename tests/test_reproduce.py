@@ -146,7 +146,7 @@ def test_budget_overrides_and_tables():
     b = R.budget("mini", {"image_size.pusht": 96, "policy_overrides.mlp.steps": 7})
     assert b["image_size"]["pusht"] == 96 and b["policy_overrides"]["mlp"]["steps"] == 7
     assert R.MINI_BUDGETS["image_size"]["pusht"] == 64                     # the module's dict is untouched
-    with pytest.raises(DynamoError, match="unknown budget key"):
+    with pytest.raises(DynamoError, match="unknown budget setting no_such"):
         R.budget("mini", {"no_such": 1})
     assert R.TABLES[1].paper["dynamo"]["pusht"] == 0.66 and R.TABLES[3].paper["moco"]["diffusion"] == 0.67
     assert R.TABLES[5].paper["no_stopgrad"]["blockpush"] == 5 and R.TABLES[5].relative_to == "dynamo"

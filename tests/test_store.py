@@ -123,3 +123,53 @@ def test_segments_cover_every_window_once_per_epoch(tmp_path):
     one = WindowBatches(s, np.arange(4), W, batch_size=4, seed=0)
     assert one.segment == W and "valid" not in one.load(one.batch(0))
     assert one.starts.tolist() == window_starts(s, np.arange(4), W).tolist()
+
+
+def test_a_kill_at_any_write_then_resume_gives_the_same_store(tmp_path, monkeypatch):
+    """Kill the writer at every one of its file writes (zarr grows an array's shape before it writes the rows, so
+    some instants leave half an episode, or an episode_ends entry with no value yet): reopening with resume=True
+    and writing the rest gives a store identical, file for file, to an uninterrupted one."""
+    from kill_points import Killed, count_writes, files, kill_at, no_leftovers
+
+    eps = _episodes(3)
+    eps[1]["frames"] = np.concatenate([eps[1]["frames"]] * 7)       # 42 frames: an episode across image chunks
+    for k in ("state", "action"):
+        eps[1][k] = np.concatenate([eps[1][k]] * 7)
+
+    def run(out):
+        w = EpisodeWriter(out, attrs={"seed": 1}, resume=True)
+        for e in eps[w.n_episodes:]:
+            w.add_episode(**e, episode_meta={"episode_seeds": len(w.ends) * 10})
+        return w.commit()
+
+    writes = []
+    with count_writes(monkeypatch, writes):
+        ref = run(tmp_path / "ref")
+    want = files(ref.path)
+    assert len(writes) > 20
+    for k in range(len(writes)):
+        out = tmp_path / f"k{k}"
+        with pytest.raises(Killed):
+            with kill_at(monkeypatch, k):
+                run(out)
+        s = run(out)                                               # the rerun
+        assert files(out) == want, f"killed at write {k} ({writes[k]})"
+        assert no_leftovers(out) and s.n_episodes == 3
+
+
+def test_resume_trusts_only_the_committed_count(tmp_path):
+    """An episode_ends entry written after the last commit (its value not yet, or a garbage one) is dropped, and
+    the arrays are cut back to the committed rows, not to 0."""
+    eps = _episodes(3)
+    w = EpisodeWriter(tmp_path / "out", attrs={"seed": 1})
+    for e in eps[:2]:
+        w.add_episode(**e)
+    g = zarr.open_group(str(w.tmp), mode="r+")
+    g["meta/episode_ends"].resize(3)                                 # shape grown, the value never written: 0
+    g["data/img"].append(eps[2]["frames"][:3, 0])
+    w = EpisodeWriter(tmp_path / "out", attrs={"seed": 1}, resume=True)
+    assert w.n_episodes == 2 and w.ends == [5, 11]
+    assert zarr.open_group(str(w.tmp))["data/img"].shape[0] == 11
+    w.add_episode(**eps[2])
+    ref = write_store(tmp_path / "ref", eps, attrs={"seed": 1})
+    np.testing.assert_array_equal(w.commit().frames(0, 18), ref.frames(0, 18))

@@ -209,7 +209,7 @@ def test_cli_time_limit_exit_0_and_resume(toy_store, tmp_path, capsys):
     assert est["total_steps"] == 3 and est["done_steps"] == 3 and est["remaining_seconds"] == 0
     assert est["images_per_s"] > 0
     assert main(args + ["--time-limit", "-1"]) == 2
-    assert "error: --time-limit must be >= 0" in capsys.readouterr().err
+    assert "error: --time-limit=-1.0 is out of range; --time-limit takes a number >= 0" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("segment", [None, 7])

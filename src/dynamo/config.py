@@ -11,6 +11,24 @@ import json
 from dataclasses import dataclass, field
 
 from dynamo import DynamoError
+from dynamo.settings import Rule
+
+
+def _methods() -> tuple:
+    from dynamo.ssl import OBJECTIVES
+
+    return tuple(OBJECTIVES)
+
+
+def _archs() -> tuple:
+    from dynamo.encoders.resnet import ARCHS
+    from dynamo.encoders.vit import VIT_ARCHS
+
+    return (*ARCHS, *VIT_ARCHS)
+
+
+TRANSFORMER_METHODS = ("dynamo", "dynamo_gt", "inverse_gt", "rpt")   # the methods that build n_layer/n_head/n_embd
+LARS_METHODS = ("byol", "byol_t", "moco")                              # the methods whose optimizer may be lars
 
 
 @dataclass
@@ -78,16 +96,38 @@ class PretrainConfig:
         d["betas"] = list(self.betas)
         return d
 
+    # what each field allows beyond its type (dynamo.settings: a range, the allowed values, or a Rule)
+    RULES = {
+        "method": _methods, "arch": _archs, "target": ("simsiam", "ema"), "ema_beta": "[0, 1]",
+        "fd_dropout": "[0, 1)", "z_dim": ">= 1", "n_layer": ">= 1", "n_head": ">= 1", "n_embd": ">= 1",
+        "obs_context": ">= 1", "cov_coef": ">= 0", "cov_norm": ("offdiag_mean", "paper"),
+        "cov_views": ("joint", "per_view"), "segment_len": ">= 1",
+        "optimizer": ("adamw", "lars"), "lr": "> 0", "weight_decay": ">= 0", "grad_clip": ">= 0",
+        "betas": Rule(range="[0, 1)", length=2), "batch_size": ">= 1", "epochs": "> 0", "steps": ">= 1",
+        "warmup_epochs": ">= 0", "schedule": ("cosine", "constant"), "seed": "[0, 4294967295]",
+        "val_fraction": "[0, 1)", "bf16": ("auto", "on", "off"), "ckpt_every": ">= 1", "log_every": ">= 1",
+        "num_workers": ">= 0", "collapse_std": ">= 0", "collapse_dir_std": ">= 0",
+    }
+
+    def validate(self) -> None:
+        """The rules that tie fields together (each field's own are in RULES)."""
+        if self.obs_context < 2 and self.method.startswith("dynamo"):
+            raise DynamoError("obs_context must be >= 2: the dynamics objective needs at least two frames")
+        if self.segment_len is not None and self.segment_len < self.obs_context:
+            raise DynamoError(f"segment_len must be an integer >= obs_context ({self.obs_context}), "
+                              f"got {self.segment_len!r}")
+        if self.method in TRANSFORMER_METHODS and self.n_embd % self.n_head:
+            raise DynamoError(f"n_embd={self.n_embd} must be a multiple of n_head={self.n_head} "
+                              f"(the {self.method} transformers)")
+        if self.optimizer == "lars" and self.method not in LARS_METHODS:
+            raise DynamoError(f"optimizer=lars is for {', '.join(LARS_METHODS)} only; {self.method} trains with adamw")
+
     @classmethod
     def from_dict(cls, d: dict) -> "PretrainConfig":
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise DynamoError(f"unknown config fields: {sorted(unknown)}")
-        d = dict(d)
-        if "betas" in d:
-            d["betas"] = tuple(d["betas"])
-        return cls(**d)
+        """A config from a dict of fields, each checked by the one settings validator (dynamo.settings)."""
+        from dynamo.settings import make_checked
+
+        return make_checked(cls, d, "pretrain setting")
 
 
 _SIMSIAM = dict(target="simsiam")
@@ -163,13 +203,4 @@ def make_config(preset: str = "pusht", overrides: dict | None = None, ablation: 
             raise DynamoError(f"unknown ablation {ablation!r}; known: {', '.join(ABLATIONS)}")
         d.update(ABLATIONS[ablation])
     d.update(overrides or {})
-    cfg = PretrainConfig.from_dict(d)
-    if cfg.obs_context < 2 and cfg.method.startswith("dynamo"):
-        raise DynamoError("obs_context must be >= 2: the dynamics objective needs at least two frames")
-    if cfg.segment_len is not None and (not isinstance(cfg.segment_len, int) or cfg.segment_len < cfg.obs_context):
-        raise DynamoError(f"segment_len must be an integer >= obs_context ({cfg.obs_context}), got {cfg.segment_len!r}")
-    if cfg.cov_norm not in ("offdiag_mean", "paper"):
-        raise DynamoError(f"cov_norm must be offdiag_mean or paper, got {cfg.cov_norm!r}")
-    if cfg.cov_views not in ("joint", "per_view"):
-        raise DynamoError(f"cov_views must be joint or per_view, got {cfg.cov_views!r}")
-    return cfg
+    return PretrainConfig.from_dict(d)

@@ -33,6 +33,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from dynamo import DynamoError
 
@@ -243,9 +244,55 @@ def budget(scale: str, overrides: dict | None = None) -> dict:
             if not isinstance(d.get(p), dict):
                 raise DynamoError(f"budget key {key!r}: {p!r} is not a group of settings")
             d = d[p]
-        if not path and last not in b:
-            raise DynamoError(f"unknown budget key {key!r}; known: {', '.join(b)}")
         d[last] = val
+    return check_budget(b)
+
+
+# what each budget entry takes (dynamo.settings): its type and rule; the PER_ENV entries take one value for every
+# env, or a {env: value} group (see per_env)
+BUDGET_KINDS = {
+    "image_size": Any, "episodes": Any, "pretrain_images": int | None, "frames_per_step": int | None,
+    "ckpt_every": int, "keep_checkpoints": bool, "arch": str, "mae_arch": str, "pretrain_overrides": dict,
+    "policy": str, "policy_preset": Any, "policy_overrides": dict, "eval_episodes": Any, "eval_workers": int,
+    "eval_max_steps": int | None, "eval_device": str,
+}
+BUDGET_RULES = {
+    "pretrain_images": ">= 1", "frames_per_step": ">= 1", "ckpt_every": ">= 1", "policy": POLICY_CLASSES,
+    "eval_workers": ">= 1", "eval_max_steps": ">= 1",
+}
+PER_ENV_KINDS = {"image_size": (int, ">= 1"), "episodes": (int, ">= 1"), "eval_episodes": (int, ">= 1"),
+                 "policy_preset": (str | None, None)}
+
+
+def check_budget(b: dict) -> dict:
+    """A whole budget through the one settings validator (dynamo.settings): every entry's type and range, the
+    per-env groups' envs, ``pretrain_overrides`` as PretrainConfig fields and ``policy_overrides.POLICY[.ENV]`` as
+    that policy's config fields. Returns the budget (normalised values) or raises one DynamoError."""
+    from dynamo.config import PretrainConfig
+    from dynamo.policies.base import policy_class
+    from dynamo.settings import check_dataclass, check_settings, check_value
+
+    where = "budget setting"
+    b = check_settings(b, BUDGET_KINDS, BUDGET_RULES, where)
+    for key, (kind, rule) in PER_ENV_KINDS.items():
+        if isinstance(b.get(key), dict):
+            b[key] = check_settings(b[key], dict.fromkeys(ENV_METRIC, kind), dict.fromkeys(ENV_METRIC, rule), where,
+                                    prefix=f"{key}.")
+        elif key in b:
+            b[key] = check_value(key, b[key], kind, rule, where)
+    b["pretrain_overrides"] = check_dataclass(PretrainConfig, b.get("pretrain_overrides", {}), where, "pretrain_overrides.")
+    pols = check_settings(b.get("policy_overrides", {}), dict.fromkeys(POLICY_CLASSES, dict), None, where,
+                          prefix="policy_overrides.")
+    for pol, o in pols.items():
+        cls, pre = policy_class(pol).config_class, f"policy_overrides.{pol}."
+        if o and all(isinstance(v, dict) for v in o.values()):      # per-env entries (paper scale)
+            envs = check_settings(o, dict.fromkeys(ENV_METRIC, dict), None, where, prefix=pre)
+            pols[pol] = {e: check_dataclass(cls, v, where, f"{pre}{e}.") for e, v in envs.items()}
+        elif any(isinstance(v, dict) for v in o.values()):
+            raise DynamoError(f"{where} {pre.rstrip('.')} mixes per-env groups and settings; give one or the other")
+        else:
+            pols[pol] = check_dataclass(cls, o, where, pre)
+    b["policy_overrides"] = pols
     return b
 
 

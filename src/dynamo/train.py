@@ -50,6 +50,7 @@ from dynamo import DynamoError
 from dynamo.config import PretrainConfig
 from dynamo.data.store import EpisodeStore
 from dynamo.data.windows import WindowBatches, split_episodes
+from dynamo.settings import one_line
 from dynamo.utils import bf16_supported, make_adamw, write_json
 
 
@@ -122,13 +123,31 @@ def _match_param_layout(opt: torch.optim.Optimizer) -> None:
                     st[k] = torch.empty_like(p, dtype=v.dtype).copy_(v)
 
 
+def read_latest(run: Path) -> dict | None:
+    """``RUN/ckpt/LATEST`` as {"step": int, "dir": "step-..."}, None when there is none; anything else in it is a
+    DynamoError naming the file (nothing is written or trained first)."""
+    latest = Path(run) / "ckpt" / "LATEST"
+    if not latest.is_file():
+        return None
+    try:
+        d = json.loads(latest.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DynamoError(f"{latest}: corrupt checkpoint pointer, not JSON ({one_line(e)})") from None
+    ok = (isinstance(d, dict) and isinstance(d.get("step"), int) and not isinstance(d["step"], bool)
+          and d["step"] >= 0 and isinstance(d.get("dir"), str) and d["dir"].startswith("step-") and "/" not in d["dir"])
+    if not ok:
+        raise DynamoError(f"{latest}: corrupt checkpoint pointer: expected {{\"step\": N, \"dir\": \"step-...\"}}, "
+                          f"got {latest.read_text()[:80]!r}")
+    return d
+
+
 def load_checkpoint(run: Path, model: torch.nn.Module, opt) -> dict:
     from safetensors.torch import load_file
 
-    latest = run / "ckpt" / "LATEST"
-    if not latest.is_file():
+    latest = read_latest(run)
+    if latest is None:
         raise DynamoError(f"{run}: nothing to resume (no ckpt/LATEST)")
-    d = run / "ckpt" / json.loads(latest.read_text())["dir"]
+    d = run / "ckpt" / latest["dir"]
     try:
         model.load_state_dict(load_file(str(d / "model.safetensors")))
         state = json.loads((d / "state.json").read_text())
@@ -138,7 +157,7 @@ def load_checkpoint(run: Path, model: torch.nn.Module, opt) -> dict:
     except DynamoError:
         raise
     except Exception as e:
-        raise DynamoError(f"{d}: corrupt checkpoint ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
+        raise DynamoError(f"{d}: corrupt checkpoint ({one_line(e)})") from None
     torch.set_rng_state(rng["torch"])
     if "cuda" in rng and torch.cuda.is_available():
         torch.cuda.set_rng_state(rng["cuda"])
@@ -311,10 +330,10 @@ class Trainer:
         return out, gnorm, lr
 
     def _non_finite(self, value: float, step: int):
-        last_ck = self.run / "ckpt" / "LATEST"
+        last_ck = read_latest(self.run)
         raise DynamoError(
             f"{self.run}: loss is {value} at step {step}; stopped, the last checkpoint "
-            f"({json.loads(last_ck.read_text())['dir'] if last_ck.exists() else 'none'}) is untouched"
+            f"({last_ck['dir'] if last_ck else 'none'}) is untouched"
         )
 
     def _time_is_up(self) -> bool:
@@ -350,8 +369,8 @@ class Trainer:
         t = time.perf_counter()
         run(int(steps))
         dt = (time.perf_counter() - t) / int(steps)
-        latest = self.run / "ckpt" / "LATEST"
-        done = int(json.loads(latest.read_text())["step"]) if latest.is_file() else 0
+        latest = read_latest(self.run)
+        done = int(latest["step"]) if latest else 0
         return {"sec_per_step": dt, "images_per_s": self.images_per_step / dt, "images_per_step": self.images_per_step,
                 "steps_per_epoch": self.windows.steps_per_epoch, "total_steps": self.total_steps, "done_steps": done,
                 "expected_seconds": self.total_steps * dt, "remaining_seconds": max(0, self.total_steps - done) * dt,
@@ -367,6 +386,9 @@ class Trainer:
         steps_per_epoch, epochs_done, finished, seconds and images (this call's training loop) and the device."""
         cfg = self.cfg
         main = self.rank == 0
+        latest = read_latest(self.run)          # a garbage LATEST stops here, before anything is written
+        if resume and latest is None and main:
+            self.log(f"{self.run}: no checkpoint to resume (no ckpt/LATEST): starting at step 0")
         if main:
             self.run.mkdir(parents=True, exist_ok=True)
             meta = {"config": cfg.to_dict(), "data": str(self.store.path), "image_size": list(self.store.image_shape),
@@ -374,14 +396,19 @@ class Trainer:
                     "val_episodes": self.val_eps.tolist(), "total_steps": self.total_steps}
             cfg_path = self.run / "config.json"
             if resume and cfg_path.is_file():
-                old = json.loads(cfg_path.read_text())
+                try:
+                    old = json.loads(cfg_path.read_text())
+                except (json.JSONDecodeError, UnicodeDecodeError) as e:
+                    raise DynamoError(f"{cfg_path}: corrupt run config, not JSON ({one_line(e)})") from None
+                if not isinstance(old, dict) or not isinstance(old.get("config", {}), dict):
+                    raise DynamoError(f"{cfg_path}: not a run config (expected a JSON object with a \"config\" object)")
                 old_cfg = {**PretrainConfig().to_dict(), **old.get("config", {})}  # fields added since: defaults
                 if old_cfg != meta["config"] or old.get("data") != meta["data"]:
                     raise DynamoError(f"{cfg_path}: the run was started with other settings; resume with the same ones")
-            elif not resume and (self.run / "ckpt" / "LATEST").exists():
+            elif not resume and latest is not None:
                 raise DynamoError(f"{self.run}: already holds a run (use --resume to continue it, or another --out)")
             write_json(cfg_path, meta)
-        if resume and (self.run / "ckpt" / "LATEST").exists():
+        if resume and latest is not None:
             state = load_checkpoint(self.run, self.objective, self.opt)
             self.step = int(state["step"])
             if main:

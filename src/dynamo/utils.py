@@ -21,6 +21,10 @@ def atomic_path(final: str | os.PathLike):
     try:
         yield tmp
         os.replace(tmp, final)
+    except OSError as e:   # name the destination the user gave, not its temporary sibling
+        if e.filename is not None and Path(e.filename) == tmp and e.errno is not None:
+            raise type(e)(e.errno, e.strerror, str(final)) from None
+        raise
     finally:
         if tmp.exists():
             if tmp.is_dir():

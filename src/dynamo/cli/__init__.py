@@ -1,15 +1,22 @@
 """The `dynamo` command. Each verb lives in its own module here and defines ``add_parser(subparsers)``,
 which registers a sub-parser with ``set_defaults(func=run)``; ``run(args)`` returns an exit code.
 
-Errors meant for the user are raised as ``DynamoError`` and printed on one line (exit 2).
+Errors meant for the user are raised as ``DynamoError`` and printed on one line, ``dynamo VERB: error: ...``
+(exit 2); so are bad flags (:func:`dynamo.settings.check_flags`, before the verb runs) and the operating system's
+refusals (an unwritable or read-only destination, a missing file: ``PATH: the problem``, also when a library
+wrapped them in an exception of its own). Any other exception is a bug: one line with its type, its message and
+a hint (exit 1); ``dynamo --debug VERB ...`` (``--debug`` anywhere on the line, or DYNAMO_DEBUG=1) shows the
+traceback instead.
 With ``--json`` a verb prints one JSON object as the last line of its output.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import json
+import os
 import sys
 
 from dynamo import DynamoError, __version__
@@ -31,6 +38,7 @@ VERBS = [
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dynamo", description="DynaMo: in-domain dynamics pretraining for visuo-motor control")
     p.add_argument("--version", action="version", version=f"dynamo {__version__}")
+    p.add_argument("--debug", action="store_true", help="show the traceback of an unexpected error (any position)")
     sub = p.add_subparsers(dest="verb", metavar="VERB")
     for v in VERBS:
         try:
@@ -48,20 +56,70 @@ def print_json(obj) -> None:
     print(json.dumps(obj, default=float), flush=True)
 
 
+# the operating system's refusals that are the user's to fix (a path they gave, a full disk), not bugs
+USER_ERRNOS = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.ENOENT, errno.EEXIST,
+               errno.ENOTDIR, errno.EISDIR, errno.ENOTEMPTY, errno.ENAMETOOLONG, errno.ELOOP, errno.EXDEV}
+
+
+def os_error_line(e: BaseException) -> str | None:
+    """The first OSError in ``e``'s chain (itself, then what caused it: zarr, for one, turns a refused write into a
+    KeyError) as one line naming its path(s) and the problem; None when there is no refusal of the user's."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, OSError) and e.errno in USER_ERRNOS:
+            what = (e.strerror or os.strerror(e.errno)).lower()
+            paths = [str(p) for p in (e.filename, e.filename2) if p is not None]
+            if e.errno == errno.EACCES:
+                what += " (not writable or readable by this user)"
+            elif e.errno in (errno.EEXIST, errno.ENOTDIR) and paths and os.path.isfile(paths[0]):
+                what = "is a file, not a folder"
+            return f"{' -> '.join(paths)}: {what}" if paths else what
+        e = e.__cause__ or e.__context__
+    return None
+
+
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("DYNAMO_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]   # accepted before or after the verb
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 1
+    verb = f"dynamo {args.verb}"
     try:
+        from dynamo.settings import check_flags
+
+        check_flags(args)
         return int(args.func(args) or 0)
     except DynamoError as e:
-        print(f"dynamo {args.verb}: error: {e}", file=sys.stderr)
+        print(f"{verb}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"dynamo {args.verb}: interrupted", file=sys.stderr)
+        print(f"{verb}: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:
+        line = os_error_line(e)
+        if debug or line is None:
+            return _unexpected(verb, e, debug)
+        print(f"{verb}: error: {line}", file=sys.stderr)
+        return 2
+
+
+def _unexpected(verb: str, e: BaseException, debug: bool) -> int:
+    """A bug (or a case no check foresaw): the traceback with --debug, else one line and the hint (exit 1)."""
+    if debug:
+        import traceback
+
+        traceback.print_exc()
+        print(f"{verb}: error: unexpected {type(e).__name__} (the traceback above)", file=sys.stderr)
+        return 1
+    from dynamo.settings import one_line
+
+    print(f"{verb}: error: unexpected {one_line(e, 300)} (rerun with --debug for the traceback)", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":

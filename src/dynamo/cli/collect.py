@@ -23,16 +23,41 @@ def add_parser(sub):
     return p
 
 
+def _claim(out: Path) -> str:
+    """The output rule (dynamo.outputs) for collect, which never writes into an existing --out: a rerun finds
+    its own store complete (or resumes DATA.partial) and changes nothing. An existing file, or a folder that
+    another verb made, is refused; an unmarked non-empty folder is left to collect(), which accepts only the same
+    dataset, complete, and refuses anything else; an empty folder is removed so that the store can take its place."""
+    from dynamo.outputs import MARKER, check_output, read_marker
+
+    if out.is_dir() and read_marker(out) is None and any(p.name != MARKER for p in out.iterdir()):
+        return "unmarked"
+    state = check_output(out, verb="collect", resume=True)
+    if state == "empty":
+        (out / MARKER).unlink(missing_ok=True)
+        out.rmdir()
+    return state
+
+
 def run(args) -> int:
     from dynamo.cli import print_json
     from dynamo.data.collect import collect
+    from dynamo.outputs import mark, read_marker
 
     t0 = time.perf_counter()
     out = Path(args.out)
+    state = _claim(out)
     existed = out.exists()
     resumed = (not existed) and out.with_name(out.name + ".partial").exists()
-    store = collect(args.env, args.episodes, image_size=args.image_size, seed=args.seed, out=args.out,
-                    workers=args.workers, progress=not args.no_progress)
+    try:
+        store = collect(args.env, args.episodes, image_size=args.image_size, seed=args.seed, out=args.out,
+                        workers=args.workers, progress=not args.no_progress)
+    except BaseException:
+        if state == "empty" and not out.exists():
+            out.mkdir()          # the user's empty folder, as it was
+        raise
+    if read_marker(out) is None:
+        mark(out, "collect", [p.name for p in out.iterdir()])
     dt = time.perf_counter() - t0
     lengths = store.episode_lengths
     summary = {"out": str(store.path), "env": args.env, "episodes": store.n_episodes, "steps": store.n_steps,

@@ -25,6 +25,8 @@ def add_parser(sub):
     p.add_argument("--video", default=None, metavar="DIR", help="write videos of the first --n-videos episodes here")
     p.add_argument("--n-videos", type=int, default=4, help="how many episodes to film (the first ones)")
     p.add_argument("--out", default=None, help="JSON report with per-episode results (default: DIR/eval.json with --video)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier eval's report / videos (only its own files; others stay)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on the last line")
     p.set_defaults(func=run)
@@ -65,6 +67,42 @@ def policy_factory(spec: str, env_name: str | None):
     return functools.partial(load_policy, str(path)), str(path), size, env
 
 
+def _inside(path, folder) -> bool:
+    return path is not None and Path(path).resolve().parent == Path(folder).resolve()
+
+
+def _is_eval_report(path) -> bool:
+    import json
+
+    try:
+        r = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(r, dict) and set(r) == {"summary", "episodes"}
+
+
+def claim_outputs(args, out):
+    """The output rule (dynamo.outputs) for eval, checked before any rollout; returns a context for the rollouts.
+
+    --video DIR is a folder eval makes and marks; an earlier eval's needs --overwrite, which removes only the
+    videos and report that its mark lists. --out FILE may replace only an earlier eval report, with --overwrite.
+    Neither may be, lie inside or contain the policy folder.
+    """
+    from contextlib import nullcontext
+
+    from dynamo.outputs import check_file_output, check_inputs, claimed, input_paths, own_entries
+
+    inputs = input_paths(args.policy) if args.policy not in ("expert", "random") else []
+    if args.video:
+        check_inputs(args.video, inputs, "--video")
+    own = own_entries(args.video) if args.video and _inside(out, args.video) else set()
+    if out and Path(out).name not in own:
+        check_file_output(out, verb="eval", inputs=inputs, overwrite=args.overwrite, is_own=_is_eval_report)
+    if not args.video:
+        return nullcontext()
+    return claimed(args.video, verb="eval", inputs=inputs, overwrite=args.overwrite, name="--video")
+
+
 def run(args) -> int:
     from dynamo import DynamoError
     from dynamo.cli import print_json
@@ -80,15 +118,21 @@ def run(args) -> int:
         raise DynamoError(f"{name}: a policy for {trained_env!r} cannot be evaluated on {args.env!r} (use --env {trained_env})")
     image_size = args.image_size or policy_size or 96
     out = args.out or (str(Path(args.video) / "eval.json") if args.video else None)
-    result = evaluate(args.env, factory, args.episodes, seed=args.seed, workers=args.workers, image_size=image_size,
-                      video_dir=args.video, n_videos=args.n_videos, max_steps=args.max_steps, out=out,
-                      progress=not args.no_progress)
+    with claim_outputs(args, out):
+        result = evaluate(args.env, factory, args.episodes, seed=args.seed, workers=args.workers,
+                          image_size=image_size, video_dir=args.video, n_videos=args.n_videos,
+                          max_steps=args.max_steps, out=out, progress=not args.no_progress)
     s = {"policy": name, **result["summary"], "image_size": image_size}
     if out:
         s["report"] = out
     videos = [e["video"] for e in result["episodes"] if "video" in e]
     if videos:
         s["videos"] = videos
+    if args.video:
+        from dynamo.outputs import mark
+
+        mine = [Path(v).name for v in videos] + ([Path(out).name] if _inside(out, args.video) else [])
+        mark(args.video, "eval", mine)
     keys = [k for k in ("final_coverage_mean", "max_coverage_mean", "blocks_in_target_mean", "p1", "p2",
                         "final_distance_mean", "success_rate") if k in s]
     print(f"{args.env} / {name}: " + ", ".join(f"{k} {s[k]:.3f}" for k in keys)

@@ -29,7 +29,8 @@ def add_parser(sub):
     p.add_argument("--replan", action="store_true",
                    help="query the policy at every step (action_horizon 1) instead of executing its chunks")
     p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--overwrite", action="store_true", help="with --write-train: replace TRAIN_DATA")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier eval-offline output in --out / --write-train (only its own files)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true", help="print the report as one JSON line (last line)")
@@ -40,6 +41,7 @@ def add_parser(sub):
 def run(args) -> int:
     from dynamo.cli import print_json
     from dynamo.eval.offline import evaluate_offline, format_report, held_out_episodes, parse_episodes, split_store
+    from dynamo.outputs import check_output
 
     episodes = parse_episodes(args.episodes)
     if args.write_train:
@@ -54,6 +56,8 @@ def run(args) -> int:
         return 0
     if not args.policy:
         raise DynamoError("eval-offline: --policy POLICY_DIR is required (or --write-train to split the data)")
+    if args.out:
+        check_output(args.out, verb="eval-offline", inputs=[args.policy, args.data], overwrite=args.overwrite)
     report = evaluate_offline(args.policy, args.data, episodes=episodes, holdout=args.holdout, out=args.out,
                               replan=args.replan, plots=not args.no_plots, device=args.device,
                               progress=not args.no_progress)

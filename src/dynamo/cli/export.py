@@ -20,11 +20,37 @@ def add_parser(sub):
     p.add_argument("policy", help="policy folder (dynamo train-policy --out)")
     p.add_argument("--format", default="torchscript", choices=["torchscript", "onnx"])
     p.add_argument("--out", required=True, help="file to write (FILE.json is written beside it)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace FILE and FILE.json when an earlier export wrote them")
     p.add_argument("--check", action="store_true",
                    help="run the exported file and the Python policy on the same random images; report the difference")
     p.add_argument("--json", action="store_true", help="print the export metadata as JSON (last line)")
     p.set_defaults(func=run)
     return p
+
+
+def _export_meta(side) -> bool:
+    """Whether ``side`` is the FILE.json an earlier `dynamo export` wrote."""
+    import json
+    from pathlib import Path
+
+    try:
+        m = json.loads(Path(side).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(m, dict) and isinstance(m.get("shapes"), dict) and m.get("format") in ("torchscript", "onnx")
+
+
+def claim_files(args) -> None:
+    """The output rule (dynamo.outputs) for export: FILE and FILE.json are new, or (with --overwrite) an earlier
+    export's, known by its FILE.json; neither may lie inside the policy folder."""
+    from dynamo.outputs import check_file_output
+
+    side = str(args.out) + ".json"
+    check_file_output(args.out, verb="export", inputs=[args.policy], overwrite=args.overwrite,
+                      is_own=lambda p: _export_meta(side))
+    check_file_output(side, verb="export", inputs=[args.policy], overwrite=args.overwrite, is_own=_export_meta,
+                      name="--out (its FILE.json)")
 
 
 def run(args) -> int:
@@ -33,6 +59,7 @@ def run(args) -> int:
     from dynamo.cli import print_json
     from dynamo.policies.export import check_export, export_policy
 
+    claim_files(args)
     meta = export_policy(args.policy, args.format, args.out)
     size = Path(args.out).stat().st_size / 2**20
     ins = ", ".join(meta["inputs"])

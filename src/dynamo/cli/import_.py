@@ -43,7 +43,8 @@ def add_parser(sub):
     p.add_argument("--image-size", help="resize frames to S x S (or HxW), PIL bilinear with antialiasing, no crop")
     p.add_argument("--fps", type=float, help="resample to this rate by timestamps (lerobot, video): nearest step to each 1/fps")
     p.add_argument("--every", type=int, default=1, help="keep every n-th step (any format; actions are picked, not summed)")
-    p.add_argument("--overwrite", action="store_true", help="replace --out if it exists (only once the import succeeds)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace --out when an earlier `dynamo import` wrote it (only once the import succeeds)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     p.set_defaults(func=run)
@@ -75,12 +76,14 @@ def run(args) -> int:
         print(f"{args.src}: opens as an episode store with no copy: {info['episodes']} episodes, {info['steps']} steps, "
               f"views {info['views']}, image {tuple(info['image_size'])}, state={info['state']}, action={info['action']}")
     else:
-        if Path(args.out).resolve() == Path(args.src).resolve():
-            raise DynamoError(f"{args.out}: --out is the source itself")
+        from dynamo.outputs import check_output, mark
+
+        state = check_output(args.out, verb="import", inputs=[args.src], overwrite=args.overwrite, whole=True)
         store = import_dataset(args.format, args.src, args.out, cameras=args.cameras, action_key=args.action_key,
                                state_key=args.state_key, image_size=args.image_size, fps=args.fps, every=args.every,
                                progress=not args.no_progress,
-                               overwrite=args.overwrite)
+                               overwrite=args.overwrite or state == "empty")
+        mark(args.out, "import", [p.name for p in Path(args.out).iterdir()])
         info = _summary(store)
         print(f"{store.path}: {info['episodes']} episodes, {info['steps']} steps, views {info['views']} "
               f"(cameras {info['cameras']}), image {tuple(info['image_size'])}, "

@@ -43,11 +43,13 @@ def run(args) -> int:
     from dynamo.config import make_config
     from dynamo.data.collect import collect
     from dynamo.eval.probes import probe
+    from dynamo.outputs import claim_output
     from dynamo.train import pretrain
     from dynamo.utils import write_json
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    # the output rule (dynamo.outputs): --out is new, empty or an earlier quickstart's, which a rerun continues
+    claim_output(out, verb="quickstart", resume=True)
     t0 = time.time()
     data = out / "data" / f"{args.world}{args.image_size}"
     _say(f"1/4 collecting {args.episodes} {args.world} demonstrations at {args.image_size} px -> {data}")

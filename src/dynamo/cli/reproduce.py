@@ -69,13 +69,17 @@ def _csv(text):
 def run(args) -> int:
     from dynamo.cli import print_json
     from dynamo.config import parse_sets
+    from dynamo.outputs import claimed
 
     overrides = parse_sets(args.set)
     weights = {k: getattr(args, k) for k in ("imagenet", "r3m", "vc1", "mvp") if getattr(args, k)}
-    result = reproduce(args.table, scale=args.scale, envs=_csv(args.envs), seeds=args.seeds, out=args.out,
-                       policies=_csv(args.policy), methods=_csv(args.methods), proprio=args.proprio, weights=weights,
-                       budget_overrides=overrides, share_pretraining=args.share_pretraining, device=args.device,
-                       progress=not args.no_progress, dry_run=args.dry_run, timings_from=args.timings_from)
+    # the output rule (dynamo.outputs): REPORT is new, empty or an earlier reproduce's, which a rerun continues
+    with claimed(args.out, verb="reproduce", resume=True):
+        result = reproduce(args.table, scale=args.scale, envs=_csv(args.envs), seeds=args.seeds, out=args.out,
+                           policies=_csv(args.policy), methods=_csv(args.methods), proprio=args.proprio,
+                           weights=weights, budget_overrides=overrides, share_pretraining=args.share_pretraining,
+                           device=args.device, progress=not args.no_progress, dry_run=args.dry_run,
+                           timings_from=args.timings_from)
     print(result["table_text"])
     if args.json:
         print_json({k: v for k, v in result.items() if k not in ("table_text",)})

@@ -10,7 +10,10 @@ def add_parser(sub):
     p.add_argument("--encoder", required=True, help="RUN dir | random[:SEED] | imagenet:PATH | NAME:PATH | state")
     p.add_argument("--data", required=True, help="episode store with actions")
     p.add_argument("--policy", required=True, choices=["vqbet", "diffusion", "mlp", "knn"])
-    p.add_argument("--out", required=True, help="policy folder to write")
+    p.add_argument("--out", required=True,
+                   help="policy folder to write (new, empty, or an earlier train-policy output)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier train-policy output in --out (only its own files; others stay)")
     p.add_argument("--env", default=None, help="environment the policy is for (pusht, blockpush, ...): recorded, and the default preset")
     p.add_argument("--preset", default=None,
                    help="hyperparameter row: pusht (a CPU budget: ground-truth state reaches >= 0.5 on 100 demos), "
@@ -37,9 +40,11 @@ from dynamo.config import parse_sets  # noqa: E402  (the one --set parser, share
 
 def run(args) -> int:
 
+    from dynamo.outputs import check_output, input_paths
     from dynamo.policies import train_policy
     from dynamo.utils import default_device
 
+    check_output(args.out, verb="train-policy", inputs=input_paths(args.data, args.encoder), overwrite=args.overwrite)
     env = args.env
     overrides = parse_sets(args.set)
     for k, v in [("epochs", args.epochs), ("steps", args.steps), ("batch_size", args.batch_size), ("lr", args.lr),

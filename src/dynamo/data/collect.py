@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 
 from dynamo import DynamoError
-from dynamo.data.store import EpisodeStore, EpisodeWriter
+from dynamo.data.store import COMMITTED, EpisodeStore, EpisodeWriter
 from dynamo.envs.base import env_module, get_spec
 
 SEED_STRIDE = 100_000
@@ -47,9 +47,10 @@ def candidate_seed(seed: int, i: int) -> int:
 def worker_pool(workers: int, initializer: Callable | None = None, initargs: tuple = ()):
     """A ProcessPoolExecutor of spawned workers that ignore Ctrl-C (the parent handles it). When the parent
     stops early (interrupt, error, or it has what it needs) the workers are terminated at once rather than
-    left to finish their episode."""
+    left to finish their episode; when it dies, even by SIGKILL, they die with it (Linux: PR_SET_PDEATHSIG, which
+    fires when the thread that started them ends: make the pool in the thread that lives as long as the work)."""
     pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                               initargs=(initializer, initargs))
+                               initargs=(initializer, initargs, os.getpid()))
     try:
         yield pool
     except BaseException:
@@ -60,11 +61,30 @@ def worker_pool(workers: int, initializer: Callable | None = None, initargs: tup
     pool.shutdown(wait=True)
 
 
-def _worker_init(initializer, initargs):
+def _worker_init(initializer, initargs, parent: int | None = None):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if initializer is not None:
         initializer(*initargs)
+
+
+def die_with_parent(parent: int | None = None) -> None:
+    """Have the kernel SIGKILL this process when its parent dies (Linux prctl PR_SET_PDEATHSIG; elsewhere a
+    no-op). ``parent``: the pid the parent had; if it is already gone (it died before this ran), exit now."""
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)   # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if parent is not None and os.getppid() != parent:
+        os._exit(1)
 
 
 def _episode(module: str, seed: int, image_size: int) -> tuple[int, dict]:
@@ -109,17 +129,11 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
     max_candidates = int(max_candidates or 3 * episodes + 20)
 
     writer = EpisodeWriter(out, attrs=attrs, resume=_resumable(out, attrs))  # refuses a partial with other attrs
-    meta = writer.root["meta"]
-    if "episode_seeds" not in meta:
-        meta.zeros("episode_seeds", shape=(0,), chunks=(4096,), dtype=np.int64)
-    seeds_arr = meta["episode_seeds"]
-    n_done = writer.n_episodes
-    if seeds_arr.shape[0] > n_done:  # killed between writing the seed and the episode
-        seeds_arr.resize(n_done)
+    n_done = writer.n_episodes   # the committed episodes; each one's seed is in meta/episode_seeds
     if n_done > episodes:
         raise DynamoError(f"{writer.tmp}: a partial collection already holds {n_done} > {episodes} episodes; "
                           "ask for at least that many or remove it")
-    next_i = (int(seeds_arr[n_done - 1]) - candidate_seed(seed, 0) + 1) if n_done else 0
+    next_i = (int(writer.root["meta"]["episode_seeds"][n_done - 1]) - candidate_seed(seed, 0) + 1) if n_done else 0
 
     bar = _progress(episodes, n_done, env_name, enabled=progress)
     tried = failed = 0
@@ -132,8 +146,8 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
                 bar.set_postfix(failed=failed, tried=tried)
                 continue
             bar.set_postfix(failed=failed, tried=tried, refresh=False)
-            seeds_arr.append(np.array([ep_seed], dtype=np.int64))
-            writer.add_episode(frames=ep["frames"], state=ep.get("state"), action=ep.get("action"))
+            writer.add_episode(frames=ep["frames"], state=ep.get("state"), action=ep.get("action"),
+                               episode_meta={"episode_seeds": np.int64(ep_seed)})   # one atomic step
             bar.update(1)
             if on_episode is not None:
                 on_episode(writer.n_episodes, ep)
@@ -193,7 +207,8 @@ def _resumable(out: Path, attrs: dict) -> bool:
     try:
         root = _zarr_group(tmp)
         ours = {k: v for k, v in root.attrs.items() if k != "views"} == json.loads(json.dumps(attrs))
-        empty = "views" not in root.attrs and len(root["meta"]["episode_ends"]) == 0
+        ends = root["meta"]["episode_ends"]
+        empty = int(ends.attrs.get(COMMITTED, len(ends))) == 0
     except Exception:  # not a readable zarr group: let EpisodeWriter report it
         return True
     return not (ours and empty)

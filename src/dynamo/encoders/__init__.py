@@ -90,7 +90,12 @@ def load_encoder(spec: str, device: str | torch.device = "cpu") -> nn.Module:
             cfg = json.loads(cfg_path.read_text())
         except json.JSONDecodeError as e:
             raise DynamoError(f"{cfg_path}: corrupt JSON ({e})") from None
-        enc = _build_from_config(cfg)
+        if not isinstance(cfg, dict) or not isinstance(cfg.get("arch_kwargs", {}), dict):
+            raise DynamoError(f"{cfg_path}: not an encoder config (expected a JSON object with arch and arch_kwargs)")
+        try:
+            enc = _build_from_config(cfg)
+        except (TypeError, ValueError) as e:   # arch_kwargs the architecture does not take
+            raise DynamoError(f"{cfg_path}: cannot build the encoder it describes ({e})") from None
         sd = read_state_dict(w_path)
         try:
             enc.load_state_dict(sd)

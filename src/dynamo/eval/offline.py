@@ -20,7 +20,8 @@ Hold-out hygiene: :func:`split_store` writes the training demonstrations of a st
 attrs record ``split_of`` and the kept ``episodes``), so an encoder and a policy can be fitted on them and
 evaluated on the rest. A report flags held-out episodes the policy was in fact trained on (``train_overlap``).
 
-Outputs (a folder, built beside ``out`` and renamed into place)::
+Outputs (a folder, built beside ``out`` and moved into place; ``out`` must be new, empty or an earlier
+eval-offline report, and only its own files are replaced: see :mod:`dynamo.outputs`)::
 
     report.json            the numbers below
     episode_<e>.png        predicted vs true action over time, one panel per dimension (the baseline dashed)
@@ -30,7 +31,6 @@ Outputs (a folder, built beside ``out`` and renamed into place)::
 from __future__ import annotations
 
 import math
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -85,9 +85,15 @@ def split_store(data, out, held_out: list[int], overwrite: bool = False):
     The new store keeps the source's root attrs (cameras, fps, ...) and adds ``split_of`` (the source's resolved
     path) and ``episodes`` (the source episode indices it holds), which :func:`evaluate_offline` reads to check that
     the evaluated episodes were not trained on.
+
+    ``out`` must not be ``data`` or lie inside it; an existing ``out`` is replaced (``overwrite``) only when an
+    earlier split made it and holds nothing else (see :mod:`dynamo.outputs`).
     """
     from dynamo.data.store import EpisodeStore, EpisodeWriter
+    from dynamo.outputs import check_output, mark
 
+    state = check_output(out, verb="eval-offline", inputs=[data], overwrite=overwrite, whole=True,
+                         name="--write-train")
     store = EpisodeStore(data)
     held = set(held_out)
     keep = [e for e in range(store.n_episodes) if e not in held]
@@ -95,7 +101,7 @@ def split_store(data, out, held_out: list[int], overwrite: bool = False):
         raise DynamoError(f"{data}: holding out {sorted(held)} leaves no training episodes")
     attrs = {k: v for k, v in store.attrs.items() if k != "views"}
     attrs.update(split_of=str(Path(data).resolve()), episodes=keep)
-    w = EpisodeWriter(out, view_names=list(store.views), attrs=attrs, overwrite=overwrite)
+    w = EpisodeWriter(out, view_names=list(store.views), attrs=attrs, overwrite=overwrite or state == "empty")
     try:
         for e in keep:
             ep = store.episode(e)
@@ -108,7 +114,9 @@ def split_store(data, out, held_out: list[int], overwrite: bool = False):
     except BaseException:
         w.abort()
         raise
-    return w.commit()
+    new = w.commit()
+    mark(out, "eval-offline", [p.name for p in Path(out).iterdir()])
+    return new
 
 
 # ---- replay ---------------------------------------------------------------------------------------------------
@@ -186,8 +194,11 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
     from tqdm.auto import tqdm
 
     from dynamo.data.store import EpisodeStore
+    from dynamo.outputs import check_output
     from dynamo.policies.deploy import load_policy
 
+    if out is not None:
+        check_output(out, verb="eval-offline", inputs=[policy_dir, data], overwrite=True)
     store = EpisodeStore(data)
     if not store.has_action:
         raise DynamoError(f"{data}: no data/action to compare the policy with")
@@ -237,10 +248,10 @@ def _ratio(a: float, b: float) -> float:
 
 # ---- outputs --------------------------------------------------------------------------------------------------
 def _write_report(out: Path, report: dict, curves: dict, mean_a: np.ndarray, names: list[str], plots: bool) -> None:
-    from dynamo.utils import atomic_path, write_json
+    from dynamo.outputs import building
+    from dynamo.utils import write_json
 
-    with atomic_path(out) as tmp:
-        tmp.mkdir(parents=True)
+    with building(out, "eval-offline") as tmp:
         files = []
         if plots:
             for e, (pred, true) in curves.items():
@@ -254,8 +265,6 @@ def _write_report(out: Path, report: dict, curves: dict, mean_a: np.ndarray, nam
             files.append("mse_per_dim.png")
         report["plots"] = files
         write_json(tmp / REPORT, report)
-        if out.exists():
-            shutil.rmtree(out) if out.is_dir() else out.unlink()
 
 
 def _figure(w: float, h: float):

@@ -29,8 +29,9 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
     ``env`` is recorded in policy.json for the rollout harness.
 
     ``out`` holds policy.safetensors, policy.json (config, encoder spec + hash, image size, env, training logs) and
-    tb/ (TensorBoard). The folder is built beside ``out`` and renamed into place at the end (atomic).
-    Returns the summary written into policy.json.
+    tb/ (TensorBoard). The folder is built beside ``out`` and moved into place at the end (see
+    :mod:`dynamo.outputs`: ``out`` must be new, empty or an earlier train-policy output, and not inside ``data`` or
+    the encoder's run; only the verb's own files in it are replaced). Returns the summary written into policy.json.
     """
     import time
 
@@ -38,26 +39,27 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
     from dynamo.data.store import EpisodeStore
     from dynamo.policies.base import Windows
     from dynamo.policies.cache import store_features
-    from dynamo.utils import atomic_path, seed_everything
+    from dynamo.outputs import building, check_output, input_paths
+    from dynamo.utils import seed_everything
 
+    check_output(out, verb="train-policy", inputs=input_paths(data, encoder), overwrite=True)
     store = EpisodeStore(data)
     if not store.has_action:
         raise DynamoError(f"{data}: no data/action to imitate")
     overrides = dict(overrides or {})
-    proprio = int(overrides.get("proprio_dims") or 0)
+    cfg = make_config(policy, preset or env, strict=preset is not None, **overrides)   # checked before encoding
+    proprio = cfg.proprio_dims
     t0 = time.time()
     feats, info = store_features(store, encoder, proprio_dims=proprio, device=device, progress=progress)
     t_feat = time.time() - t0
     actions = store.array("action")
-    cfg = make_config(policy, preset or env, strict=preset is not None, **overrides)
     preset = preset or env
     cfg.obs_dim, cfg.action_dim = int(feats.shape[1]), int(actions.shape[1])
     seed_everything(cfg.seed)
     model = make_policy(policy, cfg)
     windows = Windows(feats, actions, store.episode_ends, cfg.obs_horizon, cfg.pred_horizon)
     out = Path(out)
-    with atomic_path(out) as tmp:
-        tmp.mkdir(parents=True)
+    with building(out, "train-policy") as tmp:
         t1 = time.time()
         logs = fit(model, windows, log_dir=(tmp / "tb") if tensorboard else None, progress=progress)
         summary = {
@@ -67,8 +69,4 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
             "feature_seconds": round(t_feat, 2), "logs": {k: (v if isinstance(v, int) else float(v)) for k, v in logs.items()},
         }
         save_policy(model, tmp, summary)
-        if out.exists():
-            import shutil
-
-            shutil.rmtree(out)
     return summary

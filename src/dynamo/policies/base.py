@@ -31,6 +31,7 @@ import torch.nn as nn
 
 from dynamo import DynamoError
 from dynamo.policies.normalize import Normalizer
+from dynamo.settings import one_line
 
 WEIGHTS = "policy.safetensors"
 CONFIG = "policy.json"
@@ -68,19 +69,26 @@ class PolicyConfig:
             return int(self.steps)
         return int(self.epochs) * max(1, math.ceil(n_windows / self.batch_size))
 
+    # what each field allows beyond its type (dynamo.settings); subclasses add their own fields' rules
+    RULES = {
+        "obs_dim": ">= 0", "action_dim": ">= 0", "obs_horizon": ">= 1", "pred_horizon": ">= 1",
+        "action_horizon": ">= 1", "proprio_dims": ">= 0", "input_noise": ">= 0", "batch_size": ">= 1", "lr": "> 0",
+        "weight_decay": ">= 0", "epochs": ">= 1", "steps": ">= 1", "warmup_steps": ">= 0", "grad_clip": ">= 0",
+        "seed": "[0, 4294967295]",
+    }
+
     def validate(self) -> None:
-        if self.obs_horizon < 1 or self.pred_horizon < 1:
-            raise DynamoError(f"policy config: obs_horizon and pred_horizon must be >= 1 (got {self.obs_horizon}, {self.pred_horizon})")
-        if not 1 <= self.action_horizon <= self.pred_horizon:
-            raise DynamoError(f"policy config: action_horizon must be in [1, pred_horizon={self.pred_horizon}], got {self.action_horizon}")
+        """The rules that tie fields together (each field's own are in RULES)."""
+        if self.action_horizon > self.pred_horizon:
+            raise DynamoError(f"policy setting action_horizon={self.action_horizon} is out of range; it takes an "
+                              f"integer in [1, pred_horizon={self.pred_horizon}]")
 
 
-def config_from_dict(cls, d: dict):
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - names)
-    if unknown:
-        raise DynamoError(f"{cls.__name__}: unknown setting(s) {unknown}; known: {sorted(names)}")
-    return cls(**d)
+def config_from_dict(cls, d: dict, where: str = "policy setting"):
+    """``cls`` (a PolicyConfig) from a dict of fields, each checked by the one settings validator (dynamo.settings)."""
+    from dynamo.settings import make_checked
+
+    return make_checked(cls, d, where)
 
 
 # ---- data ------------------------------------------------------------------------------------------------------
@@ -95,6 +103,11 @@ class Windows:
         n = int(ends[-1]) if len(ends) else 0
         if n == 0 or len(feats) < n or len(actions) < n:
             raise DynamoError(f"policy data: need features and actions for {n} steps, got {len(feats)} and {len(actions)}")
+        for what, arr in (("actions", actions[:n]), ("features", feats[:n])):
+            bad = ~np.isfinite(arr).all(axis=1)
+            if bad.any():
+                raise DynamoError(f"policy data: the {what} of {int(bad.sum())} step(s) hold NaN or inf (the first at step "
+                                  f"{int(np.argmax(bad))}); a policy trained on them would predict NaN")
         self.feats = torch.from_numpy(feats[:n].copy())          # (N, D)
         self.actions = torch.from_numpy(actions[:n].copy())      # (N, da)
         self.episode_ends = ends
@@ -216,7 +229,7 @@ def make_config(name: str, env: str | None = None, strict: bool = False, **overr
             raise DynamoError(f"{name}: no preset {env!r}; known: {', '.join(presets) or '(none)'}")
         d.update(presets.get(env, {}))
     d.update({k: v for k, v in overrides.items() if v is not None})
-    return config_from_dict(cls, d)
+    return config_from_dict(cls, d, f"{name} setting")
 
 
 # ---- training --------------------------------------------------------------------------------------------------
@@ -231,7 +244,10 @@ def _lr_lambda(warmup: int, total: int):
 
 def fit(policy: Policy, windows: Windows, log_dir: str | Path | None = None, progress: bool = True,
         log_every: int = 25) -> dict:
-    """Train ``policy`` on ``windows``: each phase with AdamW, warmup + cosine schedule. Returns final logs."""
+    """Train ``policy`` on ``windows``: each phase with AdamW, warmup + cosine schedule. Returns final logs.
+
+    A non-finite loss stops training at once with a DynamoError (before that step's update), so that no NaN policy
+    is ever saved or evaluated."""
     from tqdm.auto import tqdm
 
     c = policy.config
@@ -262,6 +278,10 @@ def fit(policy: Policy, windows: Windows, log_dir: str | Path | None = None, pro
                 idx = torch.randint(len(windows), (min(c.batch_size, len(windows)),), generator=gen)
                 batch = policy.normalize_batch(windows.batch(idx), train=True)
                 loss, parts = ph.loss_fn(batch)
+                if not math.isfinite(value := float(loss.detach())):
+                    raise DynamoError(f"{policy.name}: the training loss is {value} at step {step + 1}/{ph.steps} of "
+                                      f"phase {ph.name} (lr {ph.lr:g}); nothing was written: lower the lr or check "
+                                      "the data")
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 if c.grad_clip:
@@ -270,7 +290,7 @@ def fit(policy: Policy, windows: Windows, log_dir: str | Path | None = None, pro
                 sched.step()
                 if ph.after_step:
                     ph.after_step()
-                parts = {"loss": float(loss.detach()), **parts}
+                parts = {"loss": value, **parts}
                 run = {k: 0.9 * run.get(k, v) + 0.1 * v for k, v in parts.items()} if run else parts
                 gstep += 1
                 if step % log_every == 0 or step == ph.steps - 1:
@@ -318,13 +338,20 @@ def load_model(path: str | Path) -> tuple[Policy, dict]:
     from safetensors.torch import load_file
 
     meta = read_policy_json(path)
+    if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict):
+        raise DynamoError(f"{Path(path) / CONFIG}: not a policy config (no \"config\" object)")
     cls = policy_class(meta.get("policy", "?"))
-    policy = cls(config_from_dict(cls.config_class, meta["config"]))
+    policy = cls(config_from_dict(cls.config_class, meta["config"], f"{Path(path) / CONFIG}: policy setting"))
     w = Path(path) / WEIGHTS
     if not w.is_file():
         raise DynamoError(f"{path}: no {WEIGHTS}")
-    sd = load_file(str(w))
-    policy.load_weights(sd) if hasattr(policy, "load_weights") else policy.load_state_dict(sd)
+    try:
+        sd = load_file(str(w))
+        policy.load_weights(sd) if hasattr(policy, "load_weights") else policy.load_state_dict(sd)
+    except DynamoError:
+        raise
+    except Exception as e:   # a truncated or foreign file: safetensors' or torch's error, on one line
+        raise DynamoError(f"{w}: cannot load the policy weights ({one_line(e)})") from None
     return policy.eval(), meta
 
 

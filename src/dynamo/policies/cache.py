@@ -5,10 +5,13 @@ Layout: for a store at ``DATA`` the cache lives in the sibling folder ``DATA.emb
     DATA.embeddings/<key>.npy     (N, V*E) float32   embeddings of every step, views concatenated per frame
     DATA.embeddings/<key>.json    what the key stands for (encoder spec, weights hash, image size, views, steps)
 
-``key`` hashes the encoder's ``weights_hash``, the image size, the store's views and its episode boundaries, so a
-changed encoder (new checkpoint, new weights) or a changed dataset gets a fresh file; each file is written
-atomically. Encoding is batched, without gradients, under bf16 autocast where ``dynamo.utils.bf16_supported`` says
-the device is fast at it (results are stored as float32).
+``key`` hashes the encoder's ``weights_hash``, the image size, the store's views, its episode boundaries and
+``EpisodeStore.fingerprint()`` (a hash streamed over the stored bytes of every image chunk), so a changed encoder
+(new checkpoint, new weights) or a changed dataset, even one replaced by another of the same shape, gets a fresh
+file; each file is written atomically. Where the dataset's folder is not writable (a read-only dataset) the cache
+goes to ``$XDG_CACHE_HOME/dynamo/embeddings/`` (default ``~/.cache``), and if that fails too the embeddings are
+used uncached; either way one line says so. Encoding is batched, without gradients, under bf16 autocast where
+``dynamo.utils.bf16_supported`` says the device is fast at it (results are stored as float32).
 
 ``--encoder state`` is not an encoder: :func:`store_features` then returns the dataset's ground-truth state.
 """
@@ -25,7 +28,7 @@ import torch
 
 from dynamo import DynamoError
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2   # 2: the key covers the frames' bytes
 STATE = "state"
 
 
@@ -60,6 +63,7 @@ def cache_key(store, encoder) -> str:
     }
     if not ident["weights_hash"]:
         raise DynamoError("embedding cache: the encoder has no weights_hash (load it with dynamo.encoders.load_encoder)")
+    ident["frames"] = store.fingerprint()
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -67,8 +71,46 @@ def cache_dir(store) -> Path:
     return Path(store.path).parent / (Path(store.path).name + ".embeddings")
 
 
+def fallback_cache_dir(store) -> Path:
+    """Where the cache of a store in a read-only folder goes: the user's cache, one folder per store path."""
+    import os
+
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    where = hashlib.sha256(str(Path(store.path).resolve()).encode()).hexdigest()[:12]
+    return base / "dynamo" / "embeddings" / f"{Path(store.path).name}-{where}"
+
+
 def cache_path(store, encoder) -> Path:
     return cache_dir(store) / f"{cache_key(store, encoder)}.npy"
+
+
+def _say(msg: str) -> None:
+    import sys
+
+    print(f"dynamo: note: {msg}", file=sys.stderr, flush=True)
+
+
+def _save(z: np.ndarray, name: str, dirs: list[Path], info: dict) -> Path | None:
+    """Write the cache file ``name`` into the first of ``dirs`` that takes it; one line when that is not the
+    first, or when none is (then nothing is cached). Returns the file written, or None."""
+    from dynamo.utils import atomic_path, write_json
+
+    errors = []
+    for d in dirs:
+        path = d / name
+        try:
+            with atomic_path(path) as tmp:
+                with open(tmp, "wb") as f:
+                    np.save(f, z)
+            write_json(path.with_suffix(".json"), info)
+        except OSError as e:
+            errors.append(f"{d}: {e.strerror or type(e).__name__}")
+            continue
+        if errors:
+            _say(f"the embedding cache cannot be written beside the dataset ({errors[0]}); it is in {d} instead")
+        return path
+    _say(f"the embedding cache cannot be written ({'; '.join(errors)}); the embeddings are not cached")
+    return None
 
 
 def embed_store(store, encoder, batch_size: int = 64, device: str = "cpu", use_cache: bool = True,
@@ -76,26 +118,29 @@ def embed_store(store, encoder, batch_size: int = 64, device: str = "cpu", use_c
     """(N, V*E) embeddings of every step of ``store``, from the cache when the key matches."""
     from tqdm.auto import tqdm
 
-    from dynamo.utils import atomic_path, write_json
+    from dynamo.data.store import first_bad_row
 
-    path = cache_path(store, encoder)
-    if use_cache and path.is_file():
-        try:
-            z = np.load(path)
-            if z.shape[0] == store.n_steps:
-                return z
-        except (ValueError, OSError):
-            pass  # a corrupt cache file: recompute it
+    name = f"{cache_key(store, encoder)}.npy" if use_cache else None
+    dirs = [cache_dir(store), fallback_cache_dir(store)]
+    for path in [d / name for d in dirs] if use_cache else []:
+        if path.is_file():
+            try:
+                z = np.load(path)
+                if z.shape[0] == store.n_steps:
+                    return z
+            except (ValueError, OSError):
+                pass  # a corrupt cache file: recompute it
     encoder = encoder.to(device).eval()
     out = []
     for s in tqdm(range(0, store.n_steps, batch_size), desc="encode", disable=not progress, leave=False):
         out.append(encode_frames(encoder, store.frames(s, min(s + batch_size, store.n_steps)), device))
     z = np.concatenate(out, 0).astype(np.float32)
+    bad = first_bad_row(z)
+    if bad is not None:
+        raise DynamoError(f"encoder {getattr(encoder, 'spec', '') or ''}: the embedding of step {bad} of {store.path} "
+                          "is NaN or inf (broken encoder weights?)")
     if use_cache:
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as f:
-                np.save(f, z)
-        write_json(path.with_suffix(".json"), {
+        _save(z, name, dirs, {
             "encoder": str(getattr(encoder, "spec", "")), "weights_hash": str(getattr(encoder, "weights_hash", "")),
             "image": list(store.image_shape), "views": list(store.views), "steps": store.n_steps,
             "shape": list(z.shape),

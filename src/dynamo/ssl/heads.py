@@ -6,20 +6,15 @@ each method's module; ``cfg.method_kwargs`` (a dict, when PretrainConfig has tha
 
 from __future__ import annotations
 
-import dataclasses
-
 import torch.nn as nn
-
-from dynamo import DynamoError
 
 
 def method_options(cfg, options_cls, **defaults):
-    """options_cls(**defaults) updated with cfg.method_kwargs; unknown keys are an error."""
-    given = dict(getattr(cfg, "method_kwargs", None) or {})
-    names = {f.name for f in dataclasses.fields(options_cls)}
-    unknown = set(given) - names
-    if unknown:
-        raise DynamoError(f"method_kwargs: unknown options {sorted(unknown)} for {cfg.method}; known: {sorted(names)}")
+    """options_cls(**defaults) updated with cfg.method_kwargs, which the one settings validator checks (names and
+    types: dynamo.settings)."""
+    from dynamo.settings import check_dataclass
+
+    given = check_dataclass(options_cls, dict(getattr(cfg, "method_kwargs", None) or {}), f"{cfg.method} method_kwargs setting")
     return options_cls(**{**defaults, **given})
 
 

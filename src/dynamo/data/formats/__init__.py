@@ -60,7 +60,9 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
     """Convert ``src`` into an EpisodeStore at ``out``, one episode at a time; returns the store.
 
     ``image_size`` (S or (H, W) or 'HxW') resizes every frame with PIL's antialiased bilinear filter
-    (no crop, aspect ratio not kept); without it all cameras must already share one size.
+    (no crop, aspect ratio not kept). Without it, cameras of different sizes are all resized to the largest
+    one's (most pixels; its frames pass unchanged) and one line says so; every episode must then have the
+    first one's camera sizes.
     ``fps`` resamples timed sources (lerobot, video) to that rate by timestamps (the step nearest each
     t0 + k / fps); ``every`` keeps every n-th step of any source. Both pick actions, they do not sum
     them: right for absolute actions (poses, joint targets), not for deltas.
@@ -86,13 +88,24 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
         if attrs.get("fps"):
             attrs["source_fps"], attrs["fps"] = attrs["fps"], attrs["fps"] / every
     writer = EpisodeWriter(out, attrs=_jsonable(attrs), overwrite=overwrite)
-    hw, steps = None, 0
+    hw, steps, native = None, 0, None
     try:
         with tqdm(total=source.n_episodes, unit="ep", desc=f"import {fmt}", disable=None if progress else True) as bar:
             for ep in source:
                 if every > 1:
                     ep = _every(ep, every)
                 ep.check(source.cameras)
+                if image_size is None:
+                    sizes = {c: tuple(v.shape[1:3]) for c, v in zip(source.cameras, ep.views)}
+                    if native is None and len(set(sizes.values())) > 1:
+                        size = _largest(sizes)
+                        _say(f"cameras differ in size ({', '.join(f'{c} {h}x{w}' for c, (h, w) in sizes.items())}); "
+                             f"every camera is resized to the largest, {size[0]}x{size[1]} (--image-size to choose)")
+                        writer.root.attrs["image_size"] = list(size)
+                    if native is not None and sizes != native:
+                        raise DynamoError(f"{ep.name}: cameras are {sizes}, the first episode's {native}; "
+                                          "pass --image-size S")
+                    native = sizes
                 views = [resize_frames(v, size) for v in ep.views]  # readers resize as they decode: a no-op then
                 sizes = {c: tuple(v.shape[1:3]) for c, v in zip(source.cameras, views)}
                 if len(set(sizes.values())) > 1:
@@ -114,6 +127,17 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
         writer.abort()
         raise
     return writer.commit()
+
+
+def _largest(sizes: dict) -> tuple[int, int]:
+    """The (h, w) of the camera with the most pixels (the first such camera on a tie)."""
+    return max(sizes.values(), key=lambda hw: hw[0] * hw[1])
+
+
+def _say(msg: str) -> None:
+    import sys
+
+    print(f"dynamo import: note: {msg}", file=sys.stderr, flush=True)
 
 
 def _every(ep: Episode, n: int) -> Episode:

@@ -47,12 +47,23 @@ def split_keys(s: str | None) -> list[str] | None:
 
 
 def as_rows(x, where: str) -> np.ndarray:
-    """Any numeric (T,) / (T, ...) array -> (T, d) float32."""
+    """Any numeric (T,) / (T, ...) array -> (T, d) float32. A NaN or inf is refused, naming the first bad row."""
     x = np.asarray(x)
     if x.dtype == object or not (np.issubdtype(x.dtype, np.number) or x.dtype == np.bool_):
         raise DynamoError(f"{where}: not a numeric array (dtype {x.dtype})")
+    if x.ndim == 0:
+        raise DynamoError(f"{where}: a single value, expected one row per step")
     x = x.astype(np.float32)
+    _refuse_non_finite(x, where)
     return x.reshape(len(x), -1) if x.ndim != 2 else x
+
+
+def _refuse_non_finite(x: np.ndarray, where: str) -> None:
+    from dynamo.data.store import first_bad_row
+
+    bad = first_bad_row(x)
+    if bad is not None:
+        raise DynamoError(f"{where}: row {bad} holds NaN or inf")
 
 
 def concat_rows(parts: list[np.ndarray]) -> np.ndarray | None:
@@ -90,6 +101,7 @@ def to_uint8_rgb(x, where: str) -> np.ndarray:
         if not np.issubdtype(x.dtype, np.number):
             raise DynamoError(f"{where}: frames have dtype {x.dtype}, expected uint8")
         x = x.astype(np.float32)
+        _refuse_non_finite(x, where)   # NaN would become a black pixel without a word
         if x.size and float(x.max()) <= 1.0:
             x = x * 255.0
         x = np.clip(np.rint(x), 0, 255).astype(np.uint8)
@@ -151,7 +163,8 @@ def read_frames(arr, start: int, stop: int, size, where: str, chunk: int = 256) 
     resized ``chunk`` frames at a time."""
     if size is None:
         return to_uint8_rgb(arr[start:stop], where)
-    parts = [resize_frames(to_uint8_rgb(arr[i:min(i + chunk, stop)], where), size) for i in range(start, stop, chunk)]
+    parts = [resize_frames(to_uint8_rgb(arr[i:min(i + chunk, stop)], where if i == start else f"{where}, frames "
+                                        f"from {i - start} on"), size) for i in range(start, stop, chunk)]
     return np.concatenate(parts) if parts else np.zeros((0, *size, 3), np.uint8)
 
 

@@ -244,6 +244,12 @@ class HDF5Source:
                         if ds is None:
                             raise DynamoError(f"{st.name}: camera {c!r} is not there")
                         views.append(st.read(ds, self.size))
+                    for k in self.action_keys:   # checked up front for the first episode only
+                        if st.find(k) is None:
+                            raise DynamoError(f"{st.name}: no {k!r} array (--action-key): every demo needs its actions")
+                    for k in self.state_keys or []:
+                        if st.find(k) is None:
+                            raise DynamoError(f"{st.name}: no {k!r} array (--state-key)")
                     action = concat_rows([as_rows(st.read(st.find(k)), st.where(st.find(k))) for k in self.action_keys])
                     state = self._state(st, set(self.cameras))
                     yield Episode(name=st.name, views=views, action=action, state=state)

@@ -81,11 +81,10 @@ class LeRobotSource:
         except json.JSONDecodeError as e:
             raise DynamoError(f"{info_path}: not valid JSON ({e})") from None
         self.info_path = info_path
-        for k in ("features", "fps", "data_path"):
-            if k not in self.info:
-                raise DynamoError(f"{info_path}: no {k!r} field")
+        self._check_info()
         version = str(self.info.get("codebase_version", "v2.1"))
-        self.major = int(version.lstrip("v").split(".")[0] or 0)
+        major = version.lstrip("v").split(".")[0]
+        self.major = int(major) if major.isdigit() else -1
         if self.major not in (2, 3):
             raise DynamoError(f"{info_path}: codebase_version {version!r} is not supported (v2.0, v2.1, v3.0)")
         self.version = version
@@ -112,6 +111,53 @@ class LeRobotSource:
         self._cache = (None, None)  # (path, table) of the v3 data file being read
 
     # ---- metadata -------------------------------------------------------------------------------
+    def _check_info(self) -> None:
+        """Refuse, with one line naming the field, an info.json whose fields have the wrong type or value."""
+        info, where = self.info, self.info_path
+        if not isinstance(info, dict):
+            raise DynamoError(f"{where}: not a JSON object (got a {type(info).__name__})")
+        for k in ("features", "fps", "data_path"):
+            if k not in info:
+                raise DynamoError(f"{where}: no {k!r} field")
+        feats = info["features"]
+        if not isinstance(feats, dict) or not feats:
+            raise DynamoError(f"{where}: 'features' must be an object {{key: {{dtype, shape, names}}}}")
+        for k, f in feats.items():
+            if not isinstance(f, dict) or not isinstance(f.get("dtype", ""), str):
+                raise DynamoError(f"{where}: features[{k!r}] must be an object with a 'dtype' string, got {f!r}")
+        fps = info["fps"]
+        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not np.isfinite(fps) or fps <= 0:
+            raise DynamoError(f"{where}: 'fps' must be a positive number, got {fps!r}")
+        cs = info.get("chunks_size", 1000)
+        if isinstance(cs, bool) or not isinstance(cs, int) or cs <= 0:
+            raise DynamoError(f"{where}: 'chunks_size' must be a positive integer, got {cs!r}")
+        for k in ("data_path", "video_path"):
+            if info.get(k) is not None and not isinstance(info[k], str):
+                raise DynamoError(f"{where}: {k!r} must be a path template string, got {info[k]!r}")
+        if not isinstance(info.get("codebase_version", "v2.1"), str):
+            raise DynamoError(f"{where}: 'codebase_version' must be a string such as 'v2.1'")
+
+    def _check_rows(self, rows: list, where, need: list[str]) -> list[dict]:
+        """The episode table's rows, each an object with integer ``episode_index`` (and ``length``, the keys in
+        ``need``: chunk and file indices) and a number for every ``*_timestamp`` key; one line names a bad one."""
+        out = []
+        for i, r in enumerate(rows):
+            if not isinstance(r, dict):
+                raise DynamoError(f"{where}: row {i} is not an object ({r!r})")
+            r = dict(r)
+            times = [k for k in need if k.endswith("_timestamp")]
+            ints = ["episode_index", *(k for k in need if k not in times)]
+            ints += ["length"] if r.get("length") is not None else []
+            for k in ints + times:
+                v = r.get(k)
+                number = not isinstance(v, bool) and isinstance(v, (int, float)) and np.isfinite(v) and v >= 0
+                if not number or (k in ints and v != int(v)):
+                    what = "a whole number" if k in ints else "a number"
+                    raise DynamoError(f"{where}: row {i}: {k!r} is {v!r}, not {what} >= 0")
+                r[k] = int(v) if k in ints else float(v)
+            out.append(r)
+        return sorted(out, key=lambda r: r["episode_index"])
+
     def _camera_key(self, c: str, all_cams: list[str]) -> str:
         if c in all_cams:
             return c
@@ -140,10 +186,13 @@ class LeRobotSource:
                             rows.append(json.loads(line))
                         except json.JSONDecodeError as e:
                             raise DynamoError(f"{path}: line {i + 1} is not JSON ({e})") from None
-                return sorted(rows, key=lambda r: int(r["episode_index"]))
-            if "total_episodes" not in self.info:
+                return self._check_rows(rows, path, [])
+            n = self.info.get("total_episodes")
+            if n is None:
                 raise DynamoError(f"{path}: missing, and {self.info_path} has no 'total_episodes'")
-            return [{"episode_index": i} for i in range(int(self.info["total_episodes"]))]
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                raise DynamoError(f"{self.info_path}: 'total_episodes' must be a whole number, got {n!r}")
+            return [{"episode_index": i} for i in range(n)]
         _, _, pq = _pa()
         files = sorted((self.root / "meta" / "episodes").glob("**/*.parquet"))
         if not files:
@@ -163,10 +212,15 @@ class LeRobotSource:
         for k in need:
             if rows and k not in rows[0]:
                 raise DynamoError(f"{files[0]}: no column {k!r}")
-        return sorted(rows, key=lambda r: int(r["episode_index"]))
+        return self._check_rows(rows, files[0], need[1:])
 
     def _path(self, template_key: str, **kw) -> Path:
-        return self.root / self.info[template_key].format(**kw)
+        template = self.info[template_key]
+        try:
+            return self.root / template.format(**kw)
+        except (KeyError, IndexError, ValueError) as e:
+            raise DynamoError(f"{self.info_path}: {template_key} {template!r} is not a template of "
+                              f"{{{', '.join(kw)}}} ({type(e).__name__}: {e})") from None
 
     # ---- one episode ----------------------------------------------------------------------------
     def _rows(self, ep: dict):

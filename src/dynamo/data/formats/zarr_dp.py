@@ -29,12 +29,22 @@ def _open_group(src: Path):
 
     if not src.exists():
         raise DynamoError(f"{src}: no such zarr dataset")
+    from dynamo.data.store import missing_chunk
+
     try:
         root = zarr.open_group(str(src), mode="r")
-        data, ends = root["data"], np.asarray(root["meta"]["episode_ends"][:], dtype=np.int64)
+        data, ends_arr = root["data"], root["meta"]["episode_ends"]
+        if ends_arr.ndim == 1:
+            missing_chunk(ends_arr, ends_arr.shape[0], f"{src}/meta/episode_ends")
+        raw = np.asarray(ends_arr[:])
+    except DynamoError:
+        raise
     except Exception as e:
         raise DynamoError(f"{src}: not a replay-buffer zarr with data/ and meta/episode_ends ({type(e).__name__}: {e})") from None
-    return root, data, ends
+    if raw.ndim != 1 or not np.issubdtype(raw.dtype, np.number) or not np.all(np.isfinite(raw) & (raw == np.round(raw))):
+        raise DynamoError(f"{src}/meta/episode_ends: {raw.dtype} array of shape {raw.shape}, expected (E,) whole "
+                          "step counts (the cumulative end of each episode)")
+    return root, data, raw.astype(np.int64)
 
 
 def image_arrays(data) -> list[str]:
@@ -66,9 +76,13 @@ class ZarrSource:
         self.action_keys = self._keys(action_key, "action", "--action-key")
         self.state_keys = self._keys(state_key, "state", "--state-key")
         n = int(self.ends[-1])
+        from dynamo.data.store import missing_chunk
+
         for k in [*self.cameras, *self.action_keys, *self.state_keys]:
-            if self.data[k].shape[0] < n:
-                raise DynamoError(f"{src}/data/{k}: {self.data[k].shape[0]} rows, meta/episode_ends needs {n}")
+            if self.data[k].ndim == 0 or self.data[k].shape[0] < n:
+                raise DynamoError(f"{src}/data/{k}: {self.data[k].shape[0] if self.data[k].ndim else 0} rows, "
+                                  f"meta/episode_ends needs {n}")
+            missing_chunk(self.data[k], n, f"{src}/data/{k}")   # zarr would read it as zeros: black frames
         self.n_episodes = len(self.ends)
         self.attrs = {k: v for k, v in self.root.attrs.items() if k != "views"}
 

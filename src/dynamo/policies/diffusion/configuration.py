@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dynamo import DynamoError
 from dynamo.policies.base import PolicyConfig
 
 
@@ -32,6 +33,20 @@ class DiffusionConfig(PolicyConfig):
     # EMA of the weights (Diffusion Policy's EMAModel: decay = 1 - (1 + step)^-power, capped)
     ema_power: float = 0.75
     ema_max_decay: float = 0.9999
+    RULES = {"n_layer": ">= 1", "n_head": ">= 1", "n_emb": ">= 1", "p_drop_emb": "[0, 1)", "p_drop_attn": "[0, 1)",
+             "num_train_timesteps": ">= 1", "num_inference_steps": ">= 1",
+             "beta_schedule": ("linear", "scaled_linear", "squaredcos_cap_v2", "sigmoid"),
+             "prediction_type": ("epsilon", "sample"), "ema_power": "> 0", "ema_max_decay": "[0, 1]"}
+
+    def validate(self) -> None:
+        """The base rules, the transformer's width (n_emb a multiple of n_head), and no more inference steps than
+        the trained diffusion steps."""
+        super().validate()
+        if self.n_emb % self.n_head:
+            raise DynamoError(f"diffusion setting n_emb={self.n_emb} must be a multiple of n_head={self.n_head}")
+        if self.num_inference_steps > self.num_train_timesteps:
+            raise DynamoError(f"diffusion setting num_inference_steps={self.num_inference_steps} is out of range; it "
+                              f"takes an integer in [1, num_train_timesteps={self.num_train_timesteps}]")
 
 
 _PUSHT_CPU = dict(obs_horizon=2, pred_horizon=16, action_horizon=8, batch_size=128, lr=1e-3,

@@ -18,6 +18,7 @@ class MLPConfig(PolicyConfig):
     dropout: float = 0.0
     lr: float = 1e-4
     batch_size: int = 256
+    RULES = {"hidden_dim": ">= 1", "depth": ">= 0", "dropout": "[0, 1)"}
 
 
 PRESETS = {

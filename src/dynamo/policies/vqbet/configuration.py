@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dynamo import DynamoError
 from dynamo.policies.base import PolicyConfig
 
 
@@ -35,6 +36,16 @@ class VQBeTConfig(PolicyConfig):
     batch_size: int = 512
     lr: float = 5.5e-5
     weight_decay: float = 2e-4
+    RULES = {"vq_groups": ">= 1", "vq_codes": ">= 1", "vq_dim": ">= 1", "vq_hidden": ">= 1", "vq_decay": "[0, 1)",
+             "vqvae_steps": ">= 1", "vqvae_lr": "> 0", "n_layer": ">= 1", "n_head": ">= 1", "n_embd": ">= 1",
+             "dropout": "[0, 1)", "focal_gamma": ">= 0", "primary_code_weight": ">= 0",
+             "secondary_code_weight": ">= 0", "offset_weight": ">= 0", "temperature": ">= 0"}
+
+    def validate(self) -> None:
+        """The base rules, and the GPT's width: n_embd a multiple of n_head."""
+        super().validate()
+        if self.n_embd % self.n_head:
+            raise DynamoError(f"vqbet setting n_embd={self.n_embd} must be a multiple of n_head={self.n_head}")
 
 
 # Table 11 (window, prediction window, lr, weight decay, batch; epochs are set on the command line)

@@ -1,0 +1,257 @@
+"""The one rule for outputs: nothing of the user's is ever lost.
+
+- A verb writes only into a new folder, or into one that it made itself. A folder a verb makes is marked with
+  ``.dynamo-output.json`` (the verb's name and, where known, the names of the entries it wrote).
+- An existing empty folder (nothing in it, or only the mark) is claimed like a new one.
+- A folder the verb made needs ``--overwrite`` (or ``--resume`` where the verb has it), and even then only the
+  verb's own outputs are replaced: the entries its mark lists and the ones it writes now. Any other file in it stays.
+- An existing file, a folder that is not empty and has no mark, or one another verb made, is refused, even with
+  ``--overwrite``.
+- An output equal to, inside, or containing one of the verb's inputs (datasets, runs, policies) is refused.
+
+Every refusal is a one-line :class:`dynamo.DynamoError` naming the path.
+
+    claim_output(out, verb=...)        check, make and mark a folder the verb then writes in place
+    check_output(out, verb=...)        check only (the folder is made at the end by place_outputs / mark)
+    place_outputs(tmp, out, verb)      move a finished folder's entries into ``out``, replacing only the verb's own
+    check_file_output(out, verb=...)   the same rule for a verb whose output is one file
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+from pathlib import Path
+
+from dynamo import DynamoError
+
+MARKER = ".dynamo-output.json"
+
+
+def read_marker(folder) -> dict | None:
+    """The mark of a folder a verb made (``{"verb": ..., "outputs": [...]}``), or None."""
+    p = Path(folder) / MARKER
+    try:
+        m = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+    return m if isinstance(m, dict) and isinstance(m.get("verb"), str) else None
+
+
+def mark(folder, verb: str, outputs=None) -> None:
+    """Mark ``folder`` as ``verb``'s own (atomically); ``outputs``: the names of the entries it wrote there."""
+    from dynamo.utils import write_json
+
+    m = {"verb": verb}
+    if outputs is not None:
+        m["outputs"] = sorted(set(outputs) - {MARKER})
+    write_json(Path(folder) / MARKER, m)
+
+
+def own_entries(folder) -> set[str]:
+    """The entries of a marked folder that its verb wrote (as its mark lists them)."""
+    m = read_marker(folder) or {}
+    names = m.get("outputs") if isinstance(m.get("outputs"), list) else []
+    return {n for n in names if isinstance(n, str) and n not in ("", ".", "..", MARKER) and "/" not in n
+            and os.sep not in n}
+
+
+def _entries(folder: Path) -> set[str]:
+    return {p.name for p in folder.iterdir()} - {MARKER}
+
+
+def _resolved(p) -> Path:
+    return Path(os.path.abspath(str(p))).resolve()
+
+
+def check_inputs(out, inputs=(), name: str = "--out") -> None:
+    """Refuse an output equal to, inside, or containing one of ``inputs`` (paths that do not exist are skipped)."""
+    o = _resolved(out)
+    for i in inputs:
+        if i is None or not Path(i).exists():
+            continue
+        r = _resolved(i)
+        if o == r:
+            raise DynamoError(f"{name} {out} is the input {i} itself; choose another {name}")
+        if r in o.parents:
+            raise DynamoError(f"{name} {out} is inside the input {i}; choose a folder outside it")
+        if o in r.parents:
+            raise DynamoError(f"{name} {out} contains the input {i}; choose a folder that does not hold it")
+
+
+def check_output(out, *, verb: str, inputs=(), overwrite: bool = False, resume: bool = False,
+                 whole: bool = False, name: str = "--out") -> str:
+    """Apply the rule to the folder ``out`` before any work; returns "new", "empty" or "own" (or raises).
+
+    ``resume``: the verb continues its own earlier output (a marked folder is then accepted without --overwrite).
+    ``whole``: the verb replaces the folder as a whole (an episode store): a marked folder holding entries the
+    verb did not write is then refused too, as they would go with it.
+    """
+    out = Path(out)
+    check_inputs(out, inputs, name)
+    if not out.exists() and not out.is_symlink():
+        return "new"
+    if not out.is_dir():
+        raise DynamoError(f"{name} {out} is an existing file, not a folder; dynamo does not replace it, even with "
+                          "--overwrite; choose another path")
+    try:
+        entries = _entries(out)
+    except OSError as e:
+        raise DynamoError(f"{name} {out}: cannot be read ({e.strerror or e})") from None
+    if not entries:
+        return "empty"
+    m = read_marker(out)
+    if m is None:
+        raise DynamoError(f"{name} {out} already exists and holds files dynamo did not write; it is not replaced, "
+                          "even with --overwrite; choose a new or empty folder")
+    if m["verb"] != verb:
+        raise DynamoError(f"{name} {out} was written by dynamo {m['verb']}, not dynamo {verb}; choose another folder")
+    if not (overwrite or resume):
+        more = " (or --resume to continue it)" if verb == "pretrain" else ""
+        raise DynamoError(f"{name} {out} already exists; pass --overwrite{more} to replace dynamo's outputs in it")
+    if whole:
+        foreign = sorted(entries - own_entries(out))
+        if foreign:
+            raise DynamoError(f"{name} {out} holds files dynamo {verb} did not write ({', '.join(foreign[:3])}"
+                              f"{', ...' if len(foreign) > 3 else ''}); move them out first: the folder is "
+                              "replaced whole")
+    return "own"
+
+
+def claim_output(out, *, verb: str, inputs=(), overwrite: bool = False, resume: bool = False,
+                 name: str = "--out") -> Path:
+    """:func:`check_output`, then make the folder (when new) and mark it as ``verb``'s; returns its path.
+
+    With ``overwrite`` (and no ``resume``) the outputs that the mark of an earlier run lists are removed first;
+    nothing else in the folder is touched.
+    """
+    out = Path(out)
+    state = check_output(out, verb=verb, inputs=inputs, overwrite=overwrite, resume=resume, name=name)
+    if state == "own" and overwrite and not resume:
+        remove_own(out, sorted(own_entries(out)))
+        mark(out, verb)
+    if state != "own":
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            mark(out, verb)
+        except OSError as e:
+            raise DynamoError(f"{name} {out}: cannot be written ({e.strerror or e})") from None
+    return out
+
+
+@contextlib.contextmanager
+def claimed(out, *, verb: str, inputs=(), overwrite: bool = False, resume: bool = False, name: str = "--out"):
+    """:func:`claim_output` for the duration of a verb: a folder it made and left empty is removed on failure."""
+    out = Path(out)
+    made = not out.exists()
+    claim_output(out, verb=verb, inputs=inputs, overwrite=overwrite, resume=resume, name=name)
+    try:
+        yield out
+    except BaseException:
+        if made:
+            with contextlib.suppress(OSError):
+                if not _entries(out):
+                    (out / MARKER).unlink(missing_ok=True)
+                    out.rmdir()
+        raise
+
+
+def remove_own(out, names) -> None:
+    """Remove the entries ``names`` of the marked folder ``out`` (the verb's own outputs); nothing else."""
+    out = Path(out)
+    for n in names:
+        p = out / n
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        elif p.exists() or p.is_symlink():
+            p.unlink()
+
+
+def place_outputs(tmp, out, verb: str) -> None:
+    """Move every entry of the finished folder ``tmp`` into ``out`` and mark ``out`` as ``verb``'s; ``tmp`` goes.
+
+    ``out`` new or empty: ``tmp`` is renamed to it in one step. ``out`` made by ``verb``: each entry is replaced in
+    one step (a folder entry through a rename), the entries of the earlier output that this one lacks are removed,
+    and every entry the verb did not write stays. An entry of ``tmp`` whose name is taken by a file the verb did
+    not write is refused (nothing is moved).
+    """
+    tmp, out = Path(tmp), Path(out)
+    state = check_output(out, verb=verb, overwrite=True)
+    new = _entries(tmp)
+    if state != "own":
+        mark(tmp, verb, new)
+        if state == "empty":
+            remove_own(out, [MARKER])
+        os.replace(tmp, out)
+        return
+    old = own_entries(out)
+    taken = sorted((new & _entries(out)) - old)
+    if taken:
+        raise DynamoError(f"{out}/{taken[0]} was not written by dynamo {verb}; move it away or choose another --out")
+    mark(out, verb, old | new)          # a crash part way leaves every name that may be ours listed
+    for n in sorted(new):
+        src, dst = tmp / n, out / n
+        if dst.is_dir() and not dst.is_symlink():
+            trash = out / f".{n}.old{os.getpid()}"
+            os.replace(dst, trash)
+            os.replace(src, dst)
+            shutil.rmtree(trash)
+        else:
+            os.replace(src, dst)
+    remove_own(out, sorted(old - new))
+    mark(out, verb, new)
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def building(out, verb: str):
+    """Yield an empty folder beside ``out`` to write the outputs in; on success :func:`place_outputs` moves them
+    into ``out``, on failure the folder goes and ``out`` is untouched."""
+    out = Path(out)
+    check_output(out, verb=verb, overwrite=True)
+    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+    except OSError as e:
+        raise DynamoError(f"{out}: cannot be written ({e.strerror or e})") from None
+    try:
+        yield tmp
+        place_outputs(tmp, out, verb)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def check_file_output(out, *, verb: str, inputs=(), overwrite: bool = False, is_own=None,
+                      name: str = "--out") -> None:
+    """The rule for a verb whose output is one file: a new path is written; an existing file needs --overwrite and
+    must be the verb's own (``is_own(path)`` says so); a folder there, or a file inside an input, is refused."""
+    out = Path(out)
+    check_inputs(out, inputs, name)
+    if not out.exists() and not out.is_symlink():
+        return
+    if out.is_dir():
+        raise DynamoError(f"{name} {out} is an existing folder; give a file path")
+    if not overwrite:
+        raise DynamoError(f"{name} {out} already exists; pass --overwrite to replace it")
+    if is_own is None or not is_own(out):
+        raise DynamoError(f"{name} {out} was not written by dynamo {verb}; it is not replaced, even with "
+                          "--overwrite; choose another path")
+
+
+def input_paths(*specs) -> list[str]:
+    """The paths named by input arguments: a path itself, or the PATH of ``NAME:PATH`` (encoder specs)."""
+    out = []
+    for s in specs:
+        if not s:
+            continue
+        s = str(s)
+        out.append(s)
+        if ":" in s:
+            out.append(s.split(":", 1)[1])
+    return out
