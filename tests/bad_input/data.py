@@ -219,4 +219,8 @@ CASES = [
     Case("collect-beside-a-partial-of-other-settings",
          ["collect", "toy", "--episodes", "2", "--image-size", "8", "--out", "{w}/c", "--no-progress"],
          setup=_partial_other, says="other settings"),
+    Case("collect-onto-a-users-folder-named-like-its-partial",
+         ["collect", "toy", "--episodes", "2", "--image-size", "32", "--out", "{w}/new", "--no-progress"],
+         setup=lambda w: ((w / "new.partial").mkdir(), (w / "new.partial" / "notes.txt").write_text("mine")),
+         says="not made by dynamo"),
 ]

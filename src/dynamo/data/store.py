@@ -277,6 +277,8 @@ def open_store(path) -> EpisodeStore:
     return EpisodeStore(path)
 
 
+PARTIAL_MARK = ".dynamo-partial"   # in <out>.partial: the writer made this folder (it may remove it)
+
 class EpisodeWriter:
     """Append episodes into ``<out>.partial``; ``commit()`` renames it to ``<out>`` (atomic).
 
@@ -297,6 +299,7 @@ class EpisodeWriter:
         self._arrays: dict = {}   # data/<key>
         self._meta: dict = {}     # meta/<key>: one row per episode (episode_ends aside)
         self.view_names = None if view_names is None else list(view_names)
+        self._refuse_foreign_partial()
         root = self._open_partial() if resume and self.tmp.exists() else None
         if root is None:
             self._create()
@@ -326,12 +329,29 @@ class EpisodeWriter:
             pass
         return None
 
+    def _own_partial(self) -> bool:
+        """Whether ``<out>.partial`` is a writer's (marked, a zarr group, or empty): only then may it be removed."""
+        t = self.tmp
+        if not t.exists():
+            return True
+        if not t.is_dir() or t.is_symlink():
+            return False
+        return (t / PARTIAL_MARK).exists() or (t / ".zgroup").exists() or not any(t.iterdir())
+
+    def _refuse_foreign_partial(self):
+        if not self._own_partial():
+            raise DynamoError(f"{self.tmp}: exists and was not made by dynamo (a partial store goes there); "
+                              "move it away or choose another --out")
+
     def _create(self):
         """A new, empty partial store. Its pieces are written in an order that lets a resumed writer tell a
         whole skeleton (episode_ends with its committed count) from one cut off while being made."""
+        self._refuse_foreign_partial()
         if self.tmp.exists():
             shutil.rmtree(self.tmp)
-        self.root = _zarr().open_group(str(self.tmp), mode="w")
+        self.tmp.mkdir(parents=True)       # marked before zarr writes anything, so a kill leaves a marked folder
+        (self.tmp / PARTIAL_MARK).write_text("a partial episode store being written by dynamo\n")
+        self.root = _zarr().open_group(str(self.tmp), mode="w-")
         self.root.attrs.update(self.attrs)
         self.root.create_group("data")
         self.root.create_group("meta")
@@ -455,6 +475,7 @@ class EpisodeWriter:
         kill leaves either the old store or the new one whole, never a half-deleted folder."""
         if not self.ends:
             raise DynamoError(f"{self.out}: no episodes written")
+        (self.tmp / PARTIAL_MARK).unlink(missing_ok=True)   # a committed store is not partial (it stays ours: .zgroup)
         if self.out.exists():
             aside = self.out.with_name(f".{self.out.name}.old{os.getpid()}")
             os.replace(self.out, aside)
@@ -465,7 +486,7 @@ class EpisodeWriter:
         return EpisodeStore(self.out)
 
     def abort(self):
-        if self.tmp.exists():
+        if self.tmp.exists() and self._own_partial():
             shutil.rmtree(self.tmp)
 
 
