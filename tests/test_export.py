@@ -156,3 +156,19 @@ def test_offline_eval_matches_cameras_by_name(tmp_path, encoder_run, fp32):
     pol = _train(one, encoder_run, tmp_path / "knn", "knn", k=1)
     r = evaluate_offline(pol, two.path, episodes=[0, 2])
     assert r["mean"]["mse"] < 1e-10 < r["baseline"]["mse"]
+
+
+def test_cli_export_into_an_unwritable_folder_is_one_line(tmp_path, toy_store, encoder_run, capsys, monkeypatch):
+    """A read-only destination is refused before tracing, naming the folder (torch.jit's own error has no path)."""
+    import os
+
+    pol = _train(toy_store, encoder_run, tmp_path / "knn", "knn", k=1)
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, m, *a, **k: False if str(p) == str(ro) else real(p, m, *a, **k))
+    capsys.readouterr()
+    assert main(["export", str(pol), "--format", "torchscript", "--out", str(ro / "sub" / "p.pt")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(ro) in err[0] and "cannot be written" in err[0], err
+    assert not any(ro.iterdir())

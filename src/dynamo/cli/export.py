@@ -51,6 +51,21 @@ def claim_files(args) -> None:
                       is_own=lambda p: _export_meta(side))
     check_file_output(side, verb="export", inputs=[args.policy], overwrite=args.overwrite, is_own=_export_meta,
                       name="--out (its FILE.json)")
+    _check_writable(args.out)
+
+
+def _check_writable(out) -> None:
+    """Refuse, before tracing, an --out whose folder cannot be written (torch.jit would fail there with no path)."""
+    import os
+    from pathlib import Path
+
+    from dynamo import DynamoError
+
+    d = Path(os.path.abspath(str(out))).parent
+    while not d.exists() and d != d.parent:
+        d = d.parent
+    if not d.is_dir() or not os.access(d, os.W_OK | os.X_OK):
+        raise DynamoError(f"--out {out}: the folder {d} cannot be written (read-only or no permission)")
 
 
 def run(args) -> int:
