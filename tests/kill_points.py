@@ -93,3 +93,25 @@ def alive(pid: int) -> bool:
     except OSError:
         return False
     return "\nState:\tZ" not in status and "\nState:\tX" not in status
+
+
+def kill_anywhere_then_rerun(monkeypatch, tmp_path, run) -> list:
+    """For every write of an uninterrupted ``run(tmp_path / "ref")``: kill ``run(out)`` at that write, rerun it, and
+    assert the rerun's folder equals the reference file for file with no leftovers. Returns the reruns' results."""
+    import pytest
+
+    writes = []
+    with count_writes(monkeypatch, writes):
+        ref = run(tmp_path / "ref")
+    want = files(ref.path)
+    assert len(writes) > 20
+    results = []
+    for k in range(len(writes)):
+        out = tmp_path / f"k{k}"
+        with pytest.raises(Killed):
+            with kill_at(monkeypatch, k):
+                run(out)
+        results.append(run(out))                                   # the rerun
+        assert files(out) == want, f"killed at write {k} ({writes[k]})"
+        assert no_leftovers(out)
+    return results

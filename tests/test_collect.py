@@ -198,23 +198,11 @@ def test_a_kill_at_any_write_then_rerun_gives_the_same_store(tmp_path, monkeypat
     """`collect` killed at each of its file writes (issue 13: zarr grows episode_ends' shape before it writes the
     value, and the old resume cut every array to 0 rows): rerunning it gives a store identical, file for file, to
     an uninterrupted collection, seeds included."""
-    from kill_points import Killed, count_writes, files, kill_at, no_leftovers
+    from kill_points import kill_anywhere_then_rerun
 
     monkeypatch.setattr(C, "env_module", lambda name: _fake_module())
     monkeypatch.setattr(C, "_episode", lambda module, seed, size: (seed, _fake_module().expert_episode(seed, size)))
-    writes = []
-    with count_writes(monkeypatch, writes):
-        ref = C.collect("toy", 3, image_size=8, out=tmp_path / "ref", progress=False)
-    want = files(ref.path)
-    assert len(writes) > 20
-    for k in range(len(writes)):
-        out = tmp_path / f"k{k}"
-        with pytest.raises(Killed):
-            with kill_at(monkeypatch, k):
-                C.collect("toy", 3, image_size=8, out=out, progress=False)
-        C.collect("toy", 3, image_size=8, out=out, progress=False)
-        assert files(out) == want, f"killed at write {k} ({writes[k]})"
-        assert no_leftovers(out)
+    kill_anywhere_then_rerun(monkeypatch, tmp_path, lambda out: C.collect("toy", 3, image_size=8, out=out, progress=False))
 
 
 @pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")

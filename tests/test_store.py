@@ -129,7 +129,7 @@ def test_a_kill_at_any_write_then_resume_gives_the_same_store(tmp_path, monkeypa
     """Kill the writer at every one of its file writes (zarr grows an array's shape before it writes the rows, so
     some instants leave half an episode, or an episode_ends entry with no value yet): reopening with resume=True
     and writing the rest gives a store identical, file for file, to an uninterrupted one."""
-    from kill_points import Killed, count_writes, files, kill_at, no_leftovers
+    from kill_points import kill_anywhere_then_rerun
 
     eps = _episodes(3)
     eps[1]["frames"] = np.concatenate([eps[1]["frames"]] * 7)       # 42 frames: an episode across image chunks
@@ -142,19 +142,8 @@ def test_a_kill_at_any_write_then_resume_gives_the_same_store(tmp_path, monkeypa
             w.add_episode(**e, episode_meta={"episode_seeds": len(w.ends) * 10})
         return w.commit()
 
-    writes = []
-    with count_writes(monkeypatch, writes):
-        ref = run(tmp_path / "ref")
-    want = files(ref.path)
-    assert len(writes) > 20
-    for k in range(len(writes)):
-        out = tmp_path / f"k{k}"
-        with pytest.raises(Killed):
-            with kill_at(monkeypatch, k):
-                run(out)
-        s = run(out)                                               # the rerun
-        assert files(out) == want, f"killed at write {k} ({writes[k]})"
-        assert no_leftovers(out) and s.n_episodes == 3
+    for s in kill_anywhere_then_rerun(monkeypatch, tmp_path, run):
+        assert s.n_episodes == 3
 
 
 def test_resume_trusts_only_the_committed_count(tmp_path):
