@@ -76,7 +76,7 @@ def main(argv=None) -> None:
     torch.set_num_threads(args.threads)
 
     import dynamo.utils
-    from dynamo.policies.cache import autocast
+    from dynamo.data.features import autocast
 
     if args.fp32:
         dynamo.utils.bf16_supported = lambda device: False

@@ -17,7 +17,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from dynamo.data.collect import collect  # noqa: E402
+from dynamo.envs.collect import collect  # noqa: E402
 from dynamo.envs import pusht  # noqa: E402
 
 

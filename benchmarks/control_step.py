@@ -67,7 +67,7 @@ def main():
     torch.set_num_threads(args.threads)
 
     from dynamo.encoders import load_encoder
-    from dynamo.policies.cache import encode_frames
+    from dynamo.data.features import embed_frames
     from dynamo.policies.deploy import DeployedPolicy
     from dynamo.utils import bf16_supported
 
@@ -77,11 +77,11 @@ def main():
     obs = {"pixels": rng.integers(0, 256, (1, S, S, 3), dtype=np.uint8), "state": np.zeros(5, np.float32)}
     meta = {"image_size": [S, S], "n_views": 1, "encoder": "random"}
     for _ in range(3):
-        encode_frames(enc, obs["pixels"][None])
+        embed_frames(enc, obs["pixels"][None])
     ts = []
     for _ in range(15):
         t = time.perf_counter()
-        encode_frames(enc, obs["pixels"][None])
+        embed_frames(enc, obs["pixels"][None])
         ts.append(time.perf_counter() - t)
     enc_ms = float(np.median(ts)) * 1e3
     print(f"control step at {S} px, batch 1, {args.threads} thread(s), bf16 autocast: {bf16_supported('cpu')}")

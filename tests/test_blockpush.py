@@ -123,7 +123,7 @@ def test_oracle_episodes_to_two_view_store(tmp_path):
 
 
 def test_dynamo_collect_blockpush(tmp_path):
-    from dynamo.data.collect import collect
+    from dynamo.envs.collect import collect
 
     store = collect("blockpush", episodes=2, image_size=32, out=tmp_path / "c", progress=False)
     assert store.n_episodes == 2 and store.n_views == 2 and store.attrs["env"] == "blockpush"

@@ -4,7 +4,7 @@ import numpy as np
 import torch
 
 from dynamo.encoders import SmallCNNEncoder, load_encoder, save_encoder
-from dynamo.policies.cache import cache_dir, cache_path, embed_store, encode_frames, store_features
+from dynamo.data.features import cache_dir, cache_path, embed_store, embed_frames, store_features
 
 
 def make_run(path, seed):
@@ -14,7 +14,7 @@ def make_run(path, seed):
 
 
 def test_cache_written_reused_and_recomputed_when_encoder_changes(tmp_path, toy_store, monkeypatch):
-    import dynamo.policies.cache as cache
+    import dynamo.data.features as cache
 
     run = make_run(tmp_path / "run", 0)
     enc = load_encoder(str(run))
@@ -24,13 +24,13 @@ def test_cache_written_reused_and_recomputed_when_encoder_changes(tmp_path, toy_
     assert path.is_file() and path.parent == cache_dir(toy_store) == toy_store.path.parent / "toy32.embeddings"
     assert path.with_suffix(".json").is_file()
     # matches a direct encoding of the frames
-    direct = encode_frames(enc, toy_store.frames(0, 5))
+    direct = embed_frames(enc, toy_store.frames(0, 5))
     assert np.allclose(z[:5], direct, atol=1e-5)
 
     # second call: read from the cache, nothing encoded
     calls = []
-    real = cache.encode_frames
-    monkeypatch.setattr(cache, "encode_frames", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = cache.embed_frames
+    monkeypatch.setattr(cache, "embed_frames", lambda *a, **k: calls.append(1) or real(*a, **k))
     assert np.array_equal(embed_store(toy_store, load_encoder(str(run))), z)
     assert calls == []
 
@@ -48,8 +48,8 @@ def test_views_concatenated_per_frame(tmp_path, toy_store_2v):
     z = embed_store(toy_store_2v, enc, use_cache=False)
     assert z.shape == (toy_store_2v.n_steps, 16)
     fr = toy_store_2v.frames(0, 3)                                  # (3, 2, H, W, 3)
-    v0 = encode_frames(enc, fr[:, :1])
-    v1 = encode_frames(enc, fr[:, 1:])
+    v0 = embed_frames(enc, fr[:, :1])
+    v1 = embed_frames(enc, fr[:, 1:])
     assert np.allclose(z[:3], np.concatenate([v0, v1], 1), atol=1e-5)
     assert not list(cache_dir(toy_store_2v).glob("*.npy"))          # use_cache=False writes nothing
 
@@ -83,7 +83,7 @@ def test_a_replaced_dataset_of_the_same_shape_is_encoded_again(tmp_path):
     assert cache_path(b, enc) != key_a
     zb = embed_store(b, enc)
     assert not np.allclose(za, zb)
-    assert np.allclose(zb[:4], encode_frames(enc, b.frames(0, 4)), atol=1e-5)
+    assert np.allclose(zb[:4], embed_frames(enc, b.frames(0, 4)), atol=1e-5)
     # one changed frame is enough
     import zarr
 
@@ -105,9 +105,9 @@ def test_an_unwritable_cache_folder_falls_back_with_one_line(tmp_path, monkeypat
     assert len(err) == 1 and "cannot be written beside the dataset" in err[0] and str(tmp_path / "xdg") in err[0]
     assert list((tmp_path / "xdg").rglob("*.npy"))
     calls = []
-    import dynamo.policies.cache as cache
+    import dynamo.data.features as cache
 
-    monkeypatch.setattr(cache, "encode_frames", lambda *a, **k: calls.append(1))
+    monkeypatch.setattr(cache, "embed_frames", lambda *a, **k: calls.append(1))
     assert np.array_equal(embed_store(s, enc), z) and not calls   # read back from the fallback
     monkeypatch.undo()
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "d.embeddings" / "x"))  # under the file: fails too

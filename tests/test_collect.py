@@ -1,4 +1,4 @@
-"""dynamo.data.collect / `dynamo collect`: the store on disk, determinism across workers, resume, bad input."""
+"""dynamo.envs.collect / `dynamo collect`: the store on disk, determinism across workers, resume, bad input."""
 
 import types
 
@@ -10,7 +10,7 @@ zarr = pytest.importorskip("zarr")
 
 from dynamo import DynamoError  # noqa: E402
 from dynamo.cli import main  # noqa: E402
-from dynamo.data import collect as C  # noqa: E402
+from dynamo.envs import collect as C  # noqa: E402
 from dynamo.envs import pusht  # noqa: E402
 
 SIZE, N, SEED = 24, 2, 3  # candidates 300000, 300001
@@ -219,7 +219,7 @@ def test_workers_die_with_a_sigkilled_parent(tmp_path):
     from kill_points import alive
 
     tests = str(Path(__file__).parent)
-    code = ("import sys, time; from dynamo.data.collect import worker_pool; import kill_points\n"
+    code = ("import sys, time; from dynamo.utils import worker_pool; import kill_points\n"
             "with worker_pool(2) as pool:\n"
             f"    fs = [pool.submit(kill_points.touch_and_sleep, {str(tmp_path)!r}) for _ in range(2)]\n"
             "    time.sleep(600)\n")

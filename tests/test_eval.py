@@ -10,7 +10,7 @@ pytest.importorskip("gym_pusht")
 
 from dynamo import DynamoError  # noqa: E402
 from dynamo.cli import main  # noqa: E402
-from dynamo.data.collect import candidate_seed  # noqa: E402
+from dynamo.envs.collect import candidate_seed  # noqa: E402
 from dynamo.eval import rollout  # noqa: E402
 from dynamo.eval.video import tile_views, upscale, write_video  # noqa: E402
 

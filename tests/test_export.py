@@ -113,7 +113,7 @@ def test_export_refuses_sampling_heads(tmp_path):
 def test_act_on_named_cameras_in_store_order(tmp_path, encoder_run):
     """Two cameras imported as [front, wrist]: a dict in any key order is put back in that order; a wrong size is
     resized as the importer resizes; a missing camera or a wrong view count is a clear error."""
-    from dynamo.data.formats._common import resize_frame
+    from dynamo.data.images import resize_frame
     from dynamo.data.store import write_store
     from dynamo.envs.toy import expert_episode
 

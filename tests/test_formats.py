@@ -264,7 +264,7 @@ def test_cameras_of_different_sizes_are_resized_to_the_largest(root, capsys):
     err = [ln for ln in capsys.readouterr().err.splitlines() if "note" in ln]
     assert len(err) == 1 and f"largest, {F.H}x{F.W}" in err[0]
     assert s.image_shape == (F.H, F.W) and s.attrs["image_size"] == [F.H, F.W]
-    from dynamo.data.formats._common import resize_frames
+    from dynamo.data.images import resize_frames
 
     np.testing.assert_array_equal(s.frames(0, 4)[:, 0], big)
     np.testing.assert_array_equal(s.frames(0, 4)[:, 1], resize_frames(small, (F.H, F.W)))
@@ -274,7 +274,7 @@ def test_cameras_of_different_sizes_are_resized_to_the_largest(root, capsys):
 def test_lerobot_cameras_64_and_48_resized_to_64_intact(root, capsys):
     """A LeRobot dataset with a 64x64 and a 48x48 camera imports by default: frames of the 64 camera, states and
     actions come through bit for bit, the 48 camera is resized to 64x64, and one line says so."""
-    from dynamo.data.formats._common import resize_frames
+    from dynamo.data.images import resize_frames
 
     eps = F.make_lerobot_v21(root / "lr_sizes", lengths=(5, 4), image_dtype="image", sizes=[(64, 64), (48, 48)])
     capsys.readouterr()

@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from dynamo import DynamoError
-from dynamo import reproduce as R
+from dynamo.experiments import tables as R
 from dynamo.cli.reproduce import reproduce
 
 torch.set_num_threads(1)

@@ -2,17 +2,22 @@
 
 The flow (see README): simulator or importer -> EpisodeStore -> Trainer(Objective) -> frozen encoder
 -> embedding cache -> policy -> rollout harness -> reports.
+
+This root module only re-exports, lazily: nothing inside the package imports it.
 """
 
-__version__ = "0.1.0"
+from dynamo.version import __version__  # noqa: F401
+
+__all__ = ["DynamoError", "load_policy"]
 
 
-class DynamoError(Exception):
-    """A user-facing error: the CLI prints its message on one line and exits non-zero."""
+def __getattr__(name):
+    if name == "DynamoError":
+        from dynamo.errors import DynamoError
 
+        return DynamoError
+    if name == "load_policy":
+        from dynamo.policies.deploy import load_policy
 
-def load_policy(path):
-    """Deployable policy (encoder + head) from a policy folder: see dynamo.policies.deploy."""
-    from dynamo.policies.deploy import load_policy as _load
-
-    return _load(path)
+        return load_policy
+    raise AttributeError(f"module 'dynamo' has no attribute {name!r}")

@@ -10,7 +10,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 from dynamo.settings import Rule
 
 

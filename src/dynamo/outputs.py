@@ -25,7 +25,7 @@ import os
 import shutil
 from pathlib import Path
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 MARKER = ".dynamo-output.json"
 

@@ -5,7 +5,7 @@ subclasses), the method options of the baselines (``method_kwargs``), the budget
 A setting is checked against
 
 - its **type**, read from the dataclass field's annotation (``int``, ``float``, ``bool``, ``str``, ``tuple``,
-  ``dict``, ``X | None``), or from a table of names and types (``dynamo.reproduce.BUDGET_KINDS``; a flag's type
+  ``dict``, ``X | None``), or from a table of names and types (``dynamo.experiments.tables.BUDGET_KINDS``; a flag's type
   is argparse's);
 - its **rule**, from the class's ``RULES`` dict (merged along the class hierarchy): a range (``"> 0"``,
   ``">= 1"``, ``"[0, 1)"``), a set of allowed values (a tuple, or a function returning one), or a ``Rule``
@@ -29,7 +29,7 @@ import typing
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 from dynamo.config import PretrainConfig
 from dynamo.data.store import EpisodeStore
 from dynamo.data.windows import WindowBatches, split_episodes

@@ -1,13 +1,18 @@
-"""Small shared helpers: atomic writes, seeding, device/dtype choice, JSON."""
+"""Small shared helpers: atomic writes, JSON, file hashes, seeding, device/dtype choice, worker processes."""
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
+import multiprocessing as mp
 import os
 import random
 import shutil
+import signal
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -50,6 +55,15 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+def file_hash(path, n: int = 16) -> str:
+    """The first ``n`` hex digits of a file's SHA-256, streamed in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:n]
+
+
 def seed_everything(seed: int) -> None:
     import torch
 
@@ -87,3 +101,48 @@ def make_adamw(params, lr: float, betas=(0.9, 0.999), weight_decay: float = 0.0)
         return torch.optim.AdamW(params, lr=lr, betas=betas, weight_decay=weight_decay, fused=True)
     except (RuntimeError, TypeError, ValueError):
         return torch.optim.AdamW(params, lr=lr, betas=betas, weight_decay=weight_decay)
+
+
+# ---- worker processes (collect, rollout) ---------------------------------------------------------
+@contextlib.contextmanager
+def worker_pool(workers: int, initializer: Callable | None = None, initargs: tuple = ()):
+    """A ProcessPoolExecutor of spawned workers that ignore Ctrl-C (the parent handles it). When the parent
+    stops early (interrupt, error, or it has what it needs) the workers are terminated at once rather than
+    left to finish their episode; when it dies, even by SIGKILL, they die with it (Linux: PR_SET_PDEATHSIG, which
+    fires when the thread that started them ends: make the pool in the thread that lives as long as the work)."""
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                               initargs=(initializer, initargs, os.getpid()))
+    try:
+        yield pool
+    except BaseException:
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _worker_init(initializer, initargs, parent: int | None = None):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def die_with_parent(parent: int | None = None) -> None:
+    """Have the kernel SIGKILL this process when its parent dies (Linux prctl PR_SET_PDEATHSIG; elsewhere a
+    no-op). ``parent``: the pid the parent had; if it is already gone (it died before this ran), exit now."""
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)   # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if parent is not None and os.getppid() != parent:
+        os._exit(1)

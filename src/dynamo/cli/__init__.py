@@ -19,7 +19,8 @@ import json
 import os
 import sys
 
-from dynamo import DynamoError, __version__
+from dynamo.errors import DynamoError
+from dynamo.version import __version__
 
 VERBS = [
     "collect",        # simulators + scripted experts -> EpisodeStore

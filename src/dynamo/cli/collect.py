@@ -41,7 +41,7 @@ def _claim(out: Path) -> str:
 
 def run(args) -> int:
     from dynamo.cli import print_json
-    from dynamo.data.collect import collect
+    from dynamo.envs.collect import collect
     from dynamo.outputs import mark, read_marker
 
     t0 = time.perf_counter()

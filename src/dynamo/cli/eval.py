@@ -51,7 +51,8 @@ def policy_env(policy) -> str | None:
 
 def policy_factory(spec: str, env_name: str | None):
     """(picklable factory, name, the policy's image size or None, its env or None) for --policy SPEC."""
-    from dynamo import DynamoError, load_policy
+    from dynamo.errors import DynamoError
+    from dynamo.policies.deploy import load_policy
     from dynamo.eval.rollout import ExpertPolicy, RandomPolicy
 
     if spec == "expert":
@@ -104,7 +105,7 @@ def claim_outputs(args, out):
 
 
 def run(args) -> int:
-    from dynamo import DynamoError
+    from dynamo.errors import DynamoError
     from dynamo.cli import print_json
     from dynamo.envs.base import get_spec
     from dynamo.eval.rollout import evaluate

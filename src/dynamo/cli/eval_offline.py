@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 
 def add_parser(sub):

@@ -59,7 +59,7 @@ def _check_writable(out) -> None:
     import os
     from pathlib import Path
 
-    from dynamo import DynamoError
+    from dynamo.errors import DynamoError
 
     d = Path(os.path.abspath(str(out))).parent
     while not d.exists() and d != d.parent:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 
 LAYOUTS = """layouts read (full details: pydoc dynamo.data.formats.<lerobot|zarr_dp|hdf5|video>):

@@ -58,7 +58,7 @@ def config_from_args(args):
 
 
 def run(args) -> int:
-    from dynamo import DynamoError
+    from dynamo.errors import DynamoError
     from dynamo.cli import print_json
     from dynamo.train import Trainer, pretrain
 
@@ -104,7 +104,7 @@ def claim_run(out: Path, args):
     """
     from contextlib import nullcontext
 
-    from dynamo import DynamoError
+    from dynamo.errors import DynamoError
     from dynamo.outputs import check_inputs, check_output, claimed, input_paths, read_marker, remove_own
 
     inputs = input_paths(args.data, args.init)

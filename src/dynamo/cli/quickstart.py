@@ -41,7 +41,7 @@ def run(args) -> int:
     from dynamo.cli import print_json
     from dynamo.cli.probe import format_probe
     from dynamo.config import make_config
-    from dynamo.data.collect import collect
+    from dynamo.envs.collect import collect
     from dynamo.eval.probes import probe
     from dynamo.outputs import claim_output
     from dynamo.train import pretrain
@@ -104,9 +104,9 @@ def _probe_random_arch(cfg, data):
     import torch
 
     from dynamo.data.store import EpisodeStore
-    from dynamo.encoders.resnet import build_encoder
+    from dynamo.encoders import build_encoder
     from dynamo.eval.probes import probe_embeddings
-    from dynamo.policies.cache import embed_store
+    from dynamo.data.features import embed_store
 
     torch.manual_seed(cfg.seed)
     enc = build_encoder(cfg.arch, **cfg.arch_kwargs).eval()
@@ -146,7 +146,7 @@ def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, world: 
     encoder's, each rolled out for the same seeded episodes of the toy world."""
     import functools
 
-    from dynamo import load_policy
+    from dynamo.policies.deploy import load_policy
     from dynamo.cli import main as cli
     from dynamo.eval.rollout import evaluate
     from dynamo.utils import write_json

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 
 def add_parser(sub):
@@ -105,14 +105,6 @@ class Stage:
 
 def _short_hash(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:8]
-
-
-def _file_hash(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:8]
 
 
 def _fmt_time(s: float) -> str:
@@ -251,9 +243,9 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
               share_pretraining: bool = False, device: str | None = None, progress: bool = True, say=print,
               dry_run: bool = False, timings_from=()) -> dict:
     """Run (or continue) one table; returns a summary dict (records, paths, failed count, table text)."""
-    from dynamo import reproduce as R
+    from dynamo.experiments import tables as R
     from dynamo.envs.base import get_spec
-    from dynamo.utils import default_device, write_json
+    from dynamo.utils import default_device, file_hash, write_json
 
     tab = R.get_table(table)
     b = R.budget(scale, budget_overrides)
@@ -328,7 +320,7 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
                     elif rep.kind == "weights":
                         path = weights[rep.weights]
                         if path not in hashes:
-                            hashes[path] = _file_hash(path)
+                            hashes[path] = file_hash(path, 8)
                         cell.spec, key = f"{rep.weights}:{path}", f"{rep.name}-{hashes[path]}"
                     else:
                         try:
@@ -388,7 +380,7 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
 
 # ---- what each stage does -------------------------------------------------------------------------------------
 def _collect(env, episodes, size, data, progress):
-    from dynamo.data.collect import collect
+    from dynamo.envs.collect import collect
 
     collect(env, episodes, image_size=size, seed=0, out=data, workers=1, progress=progress)
 
@@ -406,7 +398,7 @@ def _pretrain(cfg, data, run_dir, device, progress, keep_checkpoints=True):
 def _embeddings(spec, data, device):
     from dynamo.data.store import EpisodeStore
     from dynamo.encoders import load_encoder
-    from dynamo.policies.cache import embed_store
+    from dynamo.data.features import embed_store
 
     store = EpisodeStore(data)
     return store, embed_store(store, load_encoder(spec, device=device), device=device)   # cached beside the store
@@ -461,7 +453,7 @@ def _cell_error(c: Cell) -> str | None:
 def _write_outputs(out: Path, tab, scale, cells, envs, b, budgets, proprio, device, share_pretraining=False) -> dict:
     import numpy as np
 
-    from dynamo import reproduce as R
+    from dynamo.experiments import tables as R
     from dynamo.eval.report import write_report
     from dynamo.utils import write_json
 

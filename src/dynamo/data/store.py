@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 IMAGE_CHUNK = 32  # frames per zarr chunk for image arrays
 COMMITTED = "committed"  # attribute of meta/episode_ends: how many of its entries are whole episodes

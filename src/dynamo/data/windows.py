@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 from dynamo.data.store import EpisodeStore
 
 

@@ -10,43 +10,32 @@ Specs understood by :func:`load_encoder` (the ``--encoder`` flag of the CLI):
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
-from typing import Callable
 
 import torch
 import torch.nn as nn
 
-from dynamo import DynamoError
-from dynamo.encoders.resnet import ResNet18Encoder, SmallCNNEncoder, build_encoder  # noqa: F401
+from dynamo.errors import DynamoError
+from dynamo.utils import file_hash
+from dynamo.encoders.pretrained import LOADERS as PRETRAINED_LOADERS
+from dynamo.encoders.resnet import ARCHS, ResNet18Encoder, SmallCNNEncoder  # noqa: F401
+from dynamo.encoders.vit import build_vit
+from dynamo.encoders.weights import read_state_dict
 
 ENCODER_WEIGHTS = "encoder.safetensors"
 ENCODER_CONFIG = "encoder.json"
 
-# name -> fn(path) -> nn.Module ; filled by dynamo.encoders.pretrained (imported lazily)
-PRETRAINED_LOADERS: dict[str, Callable[[str], nn.Module]] = {}
+# PRETRAINED_LOADERS: name -> fn(path) -> nn.Module (R3M, VC-1, MVP: dynamo.encoders.pretrained)
 
 
-def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
-    """A state dict from .safetensors, or from a torch file loaded with weights_only=True (nothing pickled runs)."""
-    path = Path(path)
-    if not path.is_file():
-        raise DynamoError(f"{path}: weights file not found")
-    try:
-        if path.suffix == ".safetensors":
-            from safetensors.torch import load_file
-
-            return load_file(str(path))
-        sd = torch.load(str(path), map_location="cpu", weights_only=True)
-    except Exception as e:
-        raise DynamoError(f"{path}: cannot read weights ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
-    for key in ("state_dict", "model", "r3m"):  # common wrappers of published checkpoints
-        if isinstance(sd, dict) and key in sd and isinstance(sd[key], dict):
-            sd = sd[key]
-    if not isinstance(sd, dict):
-        raise DynamoError(f"{path}: expected a state dict, found {type(sd).__name__}")
-    return sd
+def build_encoder(arch: str = "resnet18", **kwargs) -> nn.Module:
+    """An encoder at random init by architecture name: ``resnet18``, ``small_cnn`` or a ViT (``vit_*``)."""
+    if arch.startswith("vit_"):  # ViTs (MAE, VC-1, MVP)
+        return build_vit(arch, **kwargs)
+    if arch not in ARCHS:
+        raise DynamoError(f"unknown encoder architecture {arch!r}; known: {', '.join(ARCHS)}")
+    return ARCHS[arch](**kwargs)
 
 
 def load_resnet18_torchvision(path: str | Path) -> ResNet18Encoder:
@@ -101,7 +90,7 @@ def load_encoder(spec: str, device: str | torch.device = "cpu") -> nn.Module:
             enc.load_state_dict(sd)
         except RuntimeError as e:
             raise DynamoError(f"{w_path}: weights do not fit the encoder in {cfg_path.name} ({str(e).splitlines()[0]})") from None
-        digest = _file_hash(w_path)
+        digest = file_hash(w_path)
     elif spec == "random" or spec.startswith("random:"):
         seed = int(spec.split(":", 1)[1]) if ":" in spec else 0
         torch.manual_seed(seed)
@@ -112,15 +101,10 @@ def load_encoder(spec: str, device: str | torch.device = "cpu") -> nn.Module:
         if name == "imagenet":
             enc = load_resnet18_torchvision(path)
         else:
-            if not PRETRAINED_LOADERS:
-                try:
-                    import dynamo.encoders.pretrained  # noqa: F401  (registers r3m, vc1, mvp)
-                except ImportError:
-                    pass
             if name not in PRETRAINED_LOADERS:
                 raise DynamoError(f"unknown encoder {name!r} in {spec!r}; known: imagenet, random, {', '.join(PRETRAINED_LOADERS) or '(none)'}")
             enc = PRETRAINED_LOADERS[name](path)
-        digest = f"{name}-{_file_hash(path)}"
+        digest = f"{name}-{file_hash(path)}"
     else:
         raise DynamoError(f"{spec}: no such run folder (or use random, imagenet:PATH)")
     enc.spec = spec
@@ -134,11 +118,3 @@ def _build_from_config(cfg: dict) -> nn.Module:
     if arch == "multiview":  # not used yet: views share one encoder
         arch = cfg["inner_arch"]
     return build_encoder(arch, **kwargs)
-
-
-def _file_hash(path, n=16) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:n]

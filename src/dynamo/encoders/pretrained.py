@@ -14,7 +14,7 @@ checks that every weight found a place (a file of another layout is an error, no
                {"model": ViT state dict}, the same layout; MVP's ViT-S uses 12 heads (its vit_s16), ViT-B 12,
                ViT-L 16. Output: the final-norm cls token.
 
-Importing this module registers the three loaders in :data:`dynamo.encoders.PRETRAINED_LOADERS`, so
+Its :data:`LOADERS` are :data:`dynamo.encoders.PRETRAINED_LOADERS`, so
 ``load_encoder("vc1:/path/vc1_vitb.pth")`` works from every CLI verb.
 """
 
@@ -28,10 +28,11 @@ import torch
 import torch.nn as nn
 import torchvision
 
-from dynamo import DynamoError
-from dynamo.encoders import PRETRAINED_LOADERS, read_state_dict
-from dynamo.encoders.resnet import Normalize, ResNet18Encoder
+from dynamo.errors import DynamoError
+from dynamo.encoders.layers import Normalize
+from dynamo.encoders.resnet import ResNet18Encoder
 from dynamo.encoders.vit import ViTEncoder
+from dynamo.encoders.weights import read_state_dict
 
 PUBLISHED = {
     "r3m": ("model.pt of r3m_18 / r3m_34 / r3m_50 from https://github.com/facebookresearch/r3m (the Google Drive "
@@ -149,4 +150,4 @@ def load_mvp(path) -> ViTEncoder:
     return vit_from_state_dict(_mae_encoder_keys(_read("mvp", path)), MVP_HEADS, "MVP", path)
 
 
-PRETRAINED_LOADERS.update({"r3m": load_r3m, "vc1": load_vc1, "mvp": load_mvp})
+LOADERS = {"r3m": load_r3m, "vc1": load_vc1, "mvp": load_mvp}   # dynamo.encoders.PRETRAINED_LOADERS

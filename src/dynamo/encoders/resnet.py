@@ -10,19 +10,7 @@ import torch
 import torch.nn as nn
 import torchvision
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
-
-
-class Normalize(nn.Module):
-    def __init__(self, mean=IMAGENET_MEAN, std=IMAGENET_STD):
-        super().__init__()
-        self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1) * 255.0, persistent=False)
-        self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1) * 255.0, persistent=False)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return (x.float() - self.mean) / self.std
-
+from dynamo.encoders.layers import Normalize
 
 class ResNet18Encoder(nn.Module):
     """torchvision ResNet18 with the classifier removed: (B, 3, H, W) -> (B, 512)."""
@@ -78,15 +66,3 @@ class SmallCNNEncoder(nn.Module):
 
 
 ARCHS = {"resnet18": ResNet18Encoder, "small_cnn": SmallCNNEncoder}
-
-
-def build_encoder(arch: str = "resnet18", **kwargs) -> nn.Module:
-    if arch.startswith("vit_"):  # ViTs (MAE, VC-1, MVP) live in dynamo.encoders.vit
-        from dynamo.encoders.vit import build_vit
-
-        return build_vit(arch, **kwargs)
-    if arch not in ARCHS:
-        from dynamo import DynamoError
-
-        raise DynamoError(f"unknown encoder architecture {arch!r}; known: {', '.join(ARCHS)}")
-    return ARCHS[arch](**kwargs)

@@ -25,7 +25,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from dynamo.encoders.resnet import Normalize
+from dynamo.encoders.layers import Normalize
 
 
 def sincos_pos_embed_2d(dim: int, grid: int, cls_token: bool = True) -> torch.Tensor:
@@ -171,7 +171,7 @@ VIT_ARCHS = {
 
 def build_vit(arch: str, **kwargs) -> ViTEncoder:
     if arch not in VIT_ARCHS:
-        from dynamo import DynamoError
+        from dynamo.errors import DynamoError
 
         raise DynamoError(f"unknown ViT architecture {arch!r}; known: {', '.join(VIT_ARCHS)}")
     return ViTEncoder(**{**VIT_ARCHS[arch], **kwargs})

@@ -17,7 +17,7 @@ import importlib
 from dataclasses import dataclass
 from typing import Callable
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 
 @dataclass

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 BLOCKS = ("red", "green")
 COLORS = {"red": (0.85, 0.15, 0.15, 1.0), "green": (0.15, 0.7, 0.2, 1.0)}

@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 try:
     import cv2

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 REPORT = "report.json"
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 from dynamo.data.store import EpisodeStore
 from dynamo.data.windows import split_episodes
 
@@ -133,7 +133,7 @@ def probe_embeddings(emb: np.ndarray, store: EpisodeStore, k: int = 20, val_frac
 def probe(encoder_spec: str, data, k: int = 20, val_fraction: float = 0.1, seed: int = 0, device=None,
           progress: bool = False) -> dict:
     from dynamo.encoders import load_encoder
-    from dynamo.policies.cache import embed_store
+    from dynamo.data.features import embed_store
 
     store = EpisodeStore(data)
     enc = load_encoder(encoder_spec, device=device or "cpu")

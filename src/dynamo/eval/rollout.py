@@ -7,7 +7,7 @@ policies must not). Each worker builds its own policy with ``policy_factory()``,
 when ``workers > 1`` (a top-level function, a class, or ``functools.partial`` of one).
 
 Seeds: episode i of an evaluation with seed S runs env seed ``EVAL_SEED_BASE + S * SEED_STRIDE + i``
-(10**9 + ...), disjoint from the collector's training seeds ``K * SEED_STRIDE + i`` (see dynamo.data.collect).
+(10**9 + ...), disjoint from the collector's training seeds ``K * SEED_STRIDE + i`` (see dynamo.envs.collect).
 Before each episode the env's action space is seeded with the episode seed (random policies use it).
 
 Metrics come from the env module: ``episode_metrics(infos)`` per episode (Push-T: final / max coverage,
@@ -26,8 +26,9 @@ from typing import Callable
 
 import numpy as np
 
-from dynamo import DynamoError
-from dynamo.data.collect import EVAL_SEED_BASE, SEED_STRIDE, worker_pool
+from dynamo.errors import DynamoError
+from dynamo.envs.collect import EVAL_SEED_BASE, SEED_STRIDE
+from dynamo.utils import worker_pool
 from dynamo.envs import base as envs
 from dynamo.utils import write_json
 

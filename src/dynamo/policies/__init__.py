@@ -1,7 +1,7 @@
 """Policy heads on frozen embeddings: VQ-BeT, Diffusion Policy, MLP with action chunking, kNN (VINN).
 
 - :mod:`dynamo.policies.base` — the shared interface (config, windows, training loop, save/load)
-- :mod:`dynamo.policies.cache` — embedding cache beside the dataset (``--encoder state``: ground-truth state)
+- :mod:`dynamo.data.features` — embedding cache beside the dataset (``--encoder state``: ground-truth state)
 - :mod:`dynamo.policies.deploy` — ``load_policy(dir)``: encoder + head + history + action queue
 - one folder per policy with ``configuration.py`` (dataclass + per-env presets) and ``modeling.py``
 
@@ -35,10 +35,10 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
     """
     import time
 
-    from dynamo import DynamoError
+    from dynamo.errors import DynamoError
     from dynamo.data.store import EpisodeStore
     from dynamo.policies.base import Windows
-    from dynamo.policies.cache import store_features
+    from dynamo.data.features import store_features
     from dynamo.outputs import building, check_output, input_paths
     from dynamo.utils import seed_everything
 

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 from dynamo.policies.normalize import Normalizer
 from dynamo.settings import one_line
 

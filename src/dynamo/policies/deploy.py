@@ -13,7 +13,7 @@ proprioception as ``act(images, state=...)`` when the policy uses it:
    first ``action_horizon`` actions are queued; the call returns the front of the queue.
 
 Pixels of another size than the policy was trained on are resized to ``image_size`` exactly as the importers resize
-(``dynamo.data.formats._common.resize_frame``: PIL bilinear, antialiased), so deployment images match training.
+(``dynamo.data.images.resize_frame``: PIL bilinear, antialiased), so deployment images match training.
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 from dynamo.policies.base import load_model
-from dynamo.policies.cache import STATE, encode_frames
+from dynamo.data.features import STATE, embed_frames
 
 
 def camera_views(obs, n_views: int, image_size=None, cameras: list[str] | None = None) -> np.ndarray:
@@ -35,7 +35,7 @@ def camera_views(obs, n_views: int, image_size=None, cameras: list[str] | None =
     ``obs``: ``{"pixels": ...}``, a (V, H, W, 3) / (H, W, 3) array or a list of views, or ``{camera: image}``
     (ordered by ``cameras``). Non-uint8 / grey / RGBA images are converted like the importers convert them.
     """
-    from dynamo.data.formats._common import resize_frame, to_uint8_rgb
+    from dynamo.data.images import resize_frame, to_uint8_rgb
 
     if isinstance(obs, dict):
         if "pixels" in obs:
@@ -106,7 +106,7 @@ class DeployedPolicy:
                 raise DynamoError("policy trained on --encoder state: the observation needs a 'state' entry")
             f = np.asarray(state, np.float32).reshape(-1)
         else:
-            f = encode_frames(self.encoder, self.views(obs)[None], self.device)[0]
+            f = embed_frames(self.encoder, self.views(obs)[None], self.device)[0]
         if self.proprio_dims:
             if state is None:
                 raise DynamoError(f"policy uses the first {self.proprio_dims} state dims: pass act(images, state=...)")

@@ -5,7 +5,7 @@ The exported module is stateless: it maps the last ``h = obs_horizon`` observati
     images (h, V, H, W, 3) uint8   [+ state (h, ds) float32]   ->   chunk (p, da) float32
 
 where the images are the V cameras at the training size ``image_size`` (resize them as the importers do: PIL bilinear
-with antialiasing, ``dynamo.data.formats._common.resize_frame``) and ``state`` is given only when the policy uses
+with antialiasing, ``dynamo.data.images.resize_frame``) and ``state`` is given only when the policy uses
 proprioception (``proprio_dims`` > 0). A policy trained with ``--encoder state`` takes ``state`` alone. Inside:
 
     f_i = concat_v encoder(images[i, v])  [ ++ state[i, :proprio_dims] ]        (h, D)
@@ -37,7 +37,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 FORMATS = ("torchscript", "onnx")
 EXPORTABLE = ("knn", "mlp")
@@ -119,7 +119,7 @@ def build_module(policy_dir) -> tuple[nn.Module, dict, tuple, list[str]]:
         "action_dim": c.action_dim, "obs_dim": c.obs_dim, "proprio_dims": k, "n_views": V,
         "image_size": list(hw) if enc is not None else None, "cameras": dep.cameras,
         "encoder": dep.meta.get("encoder"), "weights_hash": dep.meta.get("weights_hash"), "env": dep.env,
-        "resize": "PIL bilinear, antialiased (dynamo.data.formats._common.resize_frame), no crop",
+        "resize": "PIL bilinear, antialiased (dynamo.data.images.resize_frame), no crop",
         "shapes": {"images": "(h, V, H, W, 3) uint8", "state": "(h, ds) float32", "chunk": "(p, da) float32"},
     }
     return mod.eval().requires_grad_(False), meta, example, inputs

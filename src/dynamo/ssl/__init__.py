@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import importlib
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 OBJECTIVES: dict[str, str] = {
     "dynamo": "dynamo.ssl.dynamo",          # ours: inverse + forward dynamics (Eq. 1)

@@ -33,7 +33,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from dynamo.encoders.resnet import build_encoder
+from dynamo.encoders import build_encoder
 from dynamo.ssl.base import Objective, direction_std, embedding_std
 from dynamo.ssl.ema import ema_update, make_target, moco_beta
 from dynamo.ssl.transformer import CausalTransformer, TransformerConfig

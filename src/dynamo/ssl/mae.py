@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import torch
 import torch.nn as nn
 
-from dynamo import DynamoError
-from dynamo.encoders.resnet import build_encoder
+from dynamo.errors import DynamoError
+from dynamo.encoders import build_encoder
 from dynamo.encoders.vit import Block, ViTEncoder, sincos_pos_embed_2d
 from dynamo.ssl.base import Objective, embedding_std
 from dynamo.ssl.heads import method_options

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from dynamo.encoders.resnet import build_encoder
+from dynamo.encoders import build_encoder
 from dynamo.ssl.augment import Augment, byol_views
 from dynamo.ssl.base import Objective, embedding_std
 from dynamo.ssl.ema import ema_update, make_target, moco_beta

@@ -24,7 +24,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from dynamo.encoders.resnet import build_encoder
+from dynamo.encoders import build_encoder
 from dynamo.ssl.base import Objective, embedding_std
 from dynamo.ssl.ema import ema_update, make_target, moco_beta
 from dynamo.ssl.heads import method_options
@@ -46,7 +46,7 @@ class RPT(Objective):
         self.cfg, self.opts = cfg, opts
         self.window = opts.window or cfg.obs_context
         if self.window < 2:
-            from dynamo import DynamoError
+            from dynamo.errors import DynamoError
 
             raise DynamoError("rpt: needs sequences of at least 2 observation tokens")
         self._encoder_config = {"arch": cfg.arch, "arch_kwargs": dict(cfg.arch_kwargs)}

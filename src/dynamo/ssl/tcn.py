@@ -23,8 +23,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from dynamo import DynamoError
-from dynamo.encoders.resnet import build_encoder
+from dynamo.errors import DynamoError
+from dynamo.encoders import build_encoder
 from dynamo.ssl.base import Objective, embedding_std
 from dynamo.ssl.heads import method_options
 

@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamo import DynamoError
-from dynamo.data.formats._common import Episode, parse_size, resize_frames
+from dynamo.errors import DynamoError
+from dynamo.data.images import resize_frames
+from dynamo.data.formats._common import Episode, parse_size
 
 FORMATS = {
     "lerobot": ("dynamo.data.formats.lerobot", "LeRobotSource"),

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 from dynamo.data.formats._common import Episode, as_rows, concat_rows, looks_like_images, natural_key, read_frames, split_keys
 
 CAMERA_SUFFIXES = ("", "_image", "_rgb", "_images")

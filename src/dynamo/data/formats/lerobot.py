@@ -33,9 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
+from dynamo.data.images import resize_frame, to_uint8_rgb
 from dynamo.data.formats._common import (
-    Episode, as_rows, concat_rows, decode_image_bytes, read_image_file, resize_frame, split_keys, to_uint8_rgb,
+    Episode, as_rows, concat_rows, decode_image_bytes, read_image_file, split_keys,
 )
 from dynamo.data.formats.video import read_video_at
 

@@ -37,10 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamo import DynamoError
-from dynamo.data.formats._common import (
-    Episode, as_rows, concat_rows, natural_key, read_image_file, resize_frame, split_keys, to_uint8_rgb,
-)
+from dynamo.errors import DynamoError
+from dynamo.data.images import resize_frame, to_uint8_rgb
+from dynamo.data.formats._common import Episode, as_rows, concat_rows, natural_key, read_image_file, split_keys
 
 VIDEO_EXTS = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp")
@@ -245,7 +244,7 @@ def _read_camera(p: Path, size):
         files = sorted((q for q in p.iterdir() if q.suffix.lower() in IMAGE_EXTS), key=lambda q: natural_key(q.name))
         return np.stack([resize_frame(read_image_file(q), size) for q in files]), clock
     if p.suffix.lower() in FRAME_ARRAY_EXTS:
-        from dynamo.data.formats._common import resize_frames
+        from dynamo.data.images import resize_frames
 
         return resize_frames(to_uint8_rgb(_load_frame_array(p), str(p)), size), clock
     frames, pts = read_video(p, size, with_times=True)

@@ -27,7 +27,7 @@ import pymunk
 import shapely.geometry as sg
 from shapely.ops import nearest_points, unary_union
 
-from dynamo.envs.pusht import _Sim
+from gym_pusht.envs.pusht import PushTEnv as _Sim   # the simulator class whose bodies the planner copies
 
 R_AGENT = 15.0                          # the agent is a disc of radius 15 px
 LO, HI = 5 + R_AGENT + 2, 506 - R_AGENT - 2  # targets that keep the agent off the walls

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 from dynamo.policies.base import PolicyConfig
 
 

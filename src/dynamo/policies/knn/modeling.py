@@ -37,7 +37,7 @@ class KNNPolicy(Policy):
         k, s = c.proprio_dims, c.proprio_share
         if k and s is not None and c.obs_dim > k:
             if not 0.0 < s < 1.0:
-                from dynamo import DynamoError
+                from dynamo.errors import DynamoError
 
                 raise DynamoError(f"knn config: proprio_share must be in (0, 1), got {s}")
             scale[-k:] = ((s / (1 - s)) * (c.obs_dim - k) / k) ** 0.5

@@ -16,23 +16,20 @@ the partial store's attrs (env, image size, seed) must match, its whole episodes
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import json
-import multiprocessing as mp
 import os
-import signal
 from collections import deque
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 from dynamo.data.store import COMMITTED, EpisodeStore, EpisodeWriter
 from dynamo.envs.base import env_module, get_spec
+from dynamo.utils import worker_pool
 
 SEED_STRIDE = 100_000
 EVAL_SEED_BASE = 10**9
@@ -41,50 +38,6 @@ FORMAT = "dynamo-collect-1"
 
 def candidate_seed(seed: int, i: int) -> int:
     return int(seed) * SEED_STRIDE + int(i)
-
-
-@contextlib.contextmanager
-def worker_pool(workers: int, initializer: Callable | None = None, initargs: tuple = ()):
-    """A ProcessPoolExecutor of spawned workers that ignore Ctrl-C (the parent handles it). When the parent
-    stops early (interrupt, error, or it has what it needs) the workers are terminated at once rather than
-    left to finish their episode; when it dies, even by SIGKILL, they die with it (Linux: PR_SET_PDEATHSIG, which
-    fires when the thread that started them ends: make the pool in the thread that lives as long as the work)."""
-    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                               initargs=(initializer, initargs, os.getpid()))
-    try:
-        yield pool
-    except BaseException:
-        for proc in list((getattr(pool, "_processes", None) or {}).values()):
-            proc.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
-
-
-def _worker_init(initializer, initargs, parent: int | None = None):
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    die_with_parent(parent)
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    if initializer is not None:
-        initializer(*initargs)
-
-
-def die_with_parent(parent: int | None = None) -> None:
-    """Have the kernel SIGKILL this process when its parent dies (Linux prctl PR_SET_PDEATHSIG; elsewhere a
-    no-op). ``parent``: the pid the parent had; if it is already gone (it died before this ran), exit now."""
-    import sys
-
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL, 0, 0, 0)   # 1 = PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        return
-    if parent is not None and os.getppid() != parent:
-        os._exit(1)
 
 
 def _episode(module: str, seed: int, image_size: int) -> tuple[int, dict]:

@@ -35,7 +35,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 # ---- environments ---------------------------------------------------------------------------------------------
 # the toy worlds (dynamo.envs.toy): "toy" has a large arm swinging on its own (a distractor), "toy_robot" makes that

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dynamo import DynamoError
+from dynamo.errors import DynamoError
 
 CACHE_FORMAT = 2   # 2: the key covers the frames' bytes
 STATE = "state"
@@ -42,7 +42,7 @@ def autocast(device: str):
 
 
 @torch.no_grad()
-def encode_frames(encoder, frames: np.ndarray | torch.Tensor, device: str = "cpu") -> np.ndarray:
+def embed_frames(encoder, frames: np.ndarray | torch.Tensor, device: str = "cpu") -> np.ndarray:
     """frames (B, V, H, W, 3) uint8 -> (B, V*E) float32, every view through the same frozen encoder."""
     x = torch.as_tensor(np.asarray(frames))
     B, V = x.shape[:2]
@@ -133,7 +133,7 @@ def embed_store(store, encoder, batch_size: int = 64, device: str = "cpu", use_c
     encoder = encoder.to(device).eval()
     out = []
     for s in tqdm(range(0, store.n_steps, batch_size), desc="encode", disable=not progress, leave=False):
-        out.append(encode_frames(encoder, store.frames(s, min(s + batch_size, store.n_steps)), device))
+        out.append(embed_frames(encoder, store.frames(s, min(s + batch_size, store.n_steps)), device))
     z = np.concatenate(out, 0).astype(np.float32)
     bad = first_bad_row(z)
     if bad is not None:
