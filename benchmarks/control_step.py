@@ -24,9 +24,9 @@ import torch
 
 
 def build(name: str, embed_dim: int, action_dim: int, **kw):
-    from dynamo.policies.base import make_config, make_policy
+    from dynamo.policies.base import make_policy_config, make_policy
 
-    cfg = make_config(name, "pusht", obs_dim=embed_dim, action_dim=action_dim, **kw)
+    cfg = make_policy_config(name, "pusht", obs_dim=embed_dim, action_dim=action_dim, **kw)
     pol = make_policy(name, cfg)
     if name == "knn":
         pol.keys = torch.randn(20000, cfg.obs_horizon * embed_dim)

@@ -18,7 +18,7 @@ import time
 import numpy as np
 import torch
 
-from dynamo.policies.base import Windows, fit, make_config, make_policy
+from dynamo.policies.base import PolicyWindows, fit, make_policy_config, make_policy
 
 
 def timed(fn, n):
@@ -43,11 +43,11 @@ def main():
     for name, dim in (("state", 5), ("resnet18", 512)):
         feats = rng.normal(size=(args.frames, dim)).astype(np.float32)
         acts = rng.normal(size=(args.frames, 2)).astype(np.float32)
-        cfg = make_config(args.policy, args.preset, steps=args.steps)
+        cfg = make_policy_config(args.policy, args.preset, steps=args.steps)
         cfg.obs_dim, cfg.action_dim = dim, 2
         torch.manual_seed(0)
         pol = make_policy(args.policy, cfg)
-        win = Windows(feats, acts, ends, cfg.obs_horizon, cfg.pred_horizon)
+        win = PolicyWindows(feats, acts, ends, cfg.obs_horizon, cfg.pred_horizon)
         t = time.perf_counter()
         fit(pol, win, progress=False)
         t_fit = (time.perf_counter() - t) / args.steps

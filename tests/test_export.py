@@ -101,9 +101,9 @@ def test_cli_export_and_check(tmp_path, toy_store, encoder_run, capsys):
 
 
 def test_export_refuses_sampling_heads(tmp_path):
-    from dynamo.policies import make_config, make_policy, save_policy
+    from dynamo.policies import make_policy_config, make_policy, save_policy
 
-    cfg = make_config("vqbet", None)
+    cfg = make_policy_config("vqbet", None)
     cfg.obs_dim, cfg.action_dim = 4, 2
     save_policy(make_policy("vqbet", cfg), tmp_path / "vq", {"encoder": "state"})
     assert main(["export", str(tmp_path / "vq"), "--out", str(tmp_path / "vq.pt")]) == 2

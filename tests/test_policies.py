@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from dynamo.policies.base import Windows, fit, load_model, make_config, make_policy, save_policy
+from dynamo.policies.base import PolicyWindows, fit, load_model, make_policy_config, make_policy, save_policy
 
 # tiny models: every fit here is a few hundred CPU steps
 TINY = {
@@ -42,7 +42,7 @@ def two_mode_world(episodes=40, T=12, seed=0):
 
 
 def build(name, feats, acts, **kw):
-    cfg = make_config(name, None, obs_dim=feats.shape[1], action_dim=acts.shape[1], batch_size=32, warmup_steps=10,
+    cfg = make_policy_config(name, None, obs_dim=feats.shape[1], action_dim=acts.shape[1], batch_size=32, warmup_steps=10,
                       **{**TINY[name], **kw})
     return make_policy(name, cfg)
 
@@ -50,7 +50,7 @@ def build(name, feats, acts, **kw):
 def test_windows_stay_inside_episodes():
     feats = np.arange(10, dtype=np.float32)[:, None]
     acts = np.arange(10, dtype=np.float32)[:, None] + 100
-    w = Windows(feats, acts, np.array([4, 10]), obs_horizon=3, pred_horizon=3)
+    w = PolicyWindows(feats, acts, np.array([4, 10]), obs_horizon=3, pred_horizon=3)
     b = w.batch(torch.arange(10))
     # step 4 starts episode 2: its history repeats step 4, not steps 2-3 of episode 1
     assert b["obs"][4, :, 0].tolist() == [4, 4, 4]
@@ -67,11 +67,11 @@ def test_policy_fits_tiny_dataset(name):
     feats, acts, ends = line_world()
     steps = {"mlp": 300, "knn": 0, "vqbet": 250, "diffusion": 300}[name]
     pol = build(name, feats, acts, steps=steps)
-    w = Windows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
+    w = PolicyWindows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
     fit(pol, w, progress=False)
     # held-out episodes of the same world
     f2, a2, e2 = line_world(episodes=6, seed=1)
-    w2 = Windows(f2, a2, e2, pol.config.obs_horizon, pol.config.pred_horizon)
+    w2 = PolicyWindows(f2, a2, e2, pol.config.obs_horizon, pol.config.pred_horizon)
     b = w2.batch(torch.arange(len(w2)))
     pred = pol.act_chunk(b["obs"], b["goal"])
     target = b["action"][:, -1]
@@ -84,7 +84,7 @@ def test_policy_fits_tiny_dataset(name):
 def test_save_load_round_trip_identical_actions(tmp_path, name):
     feats, acts, ends = line_world(episodes=4)
     pol = build(name, feats, acts, steps={"vqbet": 110}.get(name, 20))
-    w = Windows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
+    w = PolicyWindows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
     fit(pol, w, progress=False)
     save_policy(pol, tmp_path / "p", {"encoder": "state"})
     assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["policy.json", "policy.safetensors"]
@@ -104,7 +104,7 @@ def test_two_modes(name):
     torch.manual_seed(0)
     feats, acts, ends = two_mode_world()
     pol = build(name, feats, acts, steps={"vqbet": 300, "diffusion": 400, "mlp": 200}[name])
-    w = Windows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
+    w = PolicyWindows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
     fit(pol, w, progress=False)
     b = w.batch(torch.arange(0, len(w), 2))
     torch.manual_seed(0)
@@ -133,7 +133,7 @@ def test_goal_conditioned_vqbet_uses_goal():
     feats, acts = np.concatenate(feats), np.concatenate(acts)
     ends = np.arange(1, E + 1) * T
     pol = build("vqbet", feats, acts, steps=250, goal_conditioned=True)
-    w = Windows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
+    w = PolicyWindows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
     fit(pol, w, progress=False)
     starts = torch.tensor([0, T])                                   # first steps of a -1 and a +1 episode
     b = w.batch(starts)
@@ -195,14 +195,14 @@ def test_unknown_settings_are_user_errors():
     from dynamo import DynamoError
 
     with pytest.raises(DynamoError, match="unknown mlp setting hiden_dim"):
-        make_config("mlp", None, hiden_dim=3)
+        make_policy_config("mlp", None, hiden_dim=3)
     with pytest.raises(DynamoError, match="no preset"):
-        make_config("mlp", "nope", strict=True)
-    assert make_config("vqbet", "blockpush").obs_horizon == 3 and make_config("vqbet", "toy").obs_horizon == 5
+        make_policy_config("mlp", "nope", strict=True)
+    assert make_policy_config("vqbet", "blockpush").obs_horizon == 3 and make_policy_config("vqbet", "toy").obs_horizon == 5
     with pytest.raises(DynamoError, match="unknown policy"):
-        make_config("bet", None)
+        make_policy_config("bet", None)
     with pytest.raises(DynamoError, match="action_horizon"):
-        make_policy("mlp", make_config("mlp", None, obs_dim=2, action_dim=2, pred_horizon=4, action_horizon=6))
+        make_policy("mlp", make_policy_config("mlp", None, obs_dim=2, action_dim=2, pred_horizon=4, action_horizon=6))
 
 
 def test_knn_proprio_share_decides_the_neighbour():
@@ -220,13 +220,13 @@ def test_knn_proprio_share_decides_the_neighbour():
     picked = {}
     for share in (None, 0.9):
         pol = build("knn", feats, acts, pred_horizon=1, action_horizon=1, proprio_dims=2, proprio_share=share)
-        pol.prepare(Windows(feats, acts, np.array([N]), 1, 1))
+        pol.prepare(PolicyWindows(feats, acts, np.array([N]), 1, 1))
         picked[share] = round(float(pol.act_chunk(q)[0, 0, 0]))
     assert picked[None] == j            # 30 matching embedding dims outweigh 2 proprio dims
     assert picked[0.9] == i             # with 90% of the distance on proprio, the agent position decides
     # the share holds on average: scaled proprio dims carry s / (1 - s) of the embedding dims' squared distance
     pol = build("knn", feats, acts, pred_horizon=1, action_horizon=1, proprio_dims=2, proprio_share=0.5)
-    pol.prepare(Windows(feats, acts, np.array([N]), 1, 1))
+    pol.prepare(PolicyWindows(feats, acts, np.array([N]), 1, 1))
     d = (pol.keys[:, None] - pol.keys[None]) ** 2                   # (N, N, D)
     ratio = float(d[..., -2:].sum() / d[..., :-2].sum())
     assert 0.7 < ratio < 1.4, ratio

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import multiprocessing as mp
 import os
 import random
@@ -146,3 +147,37 @@ def die_with_parent(parent: int | None = None) -> None:
         return
     if parent is not None and os.getppid() != parent:
         os._exit(1)
+
+
+# ---- training helpers shared by the pretraining loop and policy fitting ---------------------------------------
+def lr_factor(step: int, total: int, warmup: int, schedule: str = "cosine", floor: float = 0.0) -> float:
+    """The learning-rate multiplier at ``step`` of ``total``: linear warmup over ``warmup`` steps, then a cosine
+    from 1 down to ``floor`` (``schedule="constant"``: always 1)."""
+    if schedule == "constant":
+        return 1.0
+    if warmup > 0 and step < warmup:
+        return (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+def tensorboard_writer(log_dir):
+    """A TensorBoard SummaryWriter for ``log_dir``, or None when ``log_dir`` is None or tensorboard is missing
+    (the JSON logs are kept either way)."""
+    if log_dir is None:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except Exception:
+        return None
+    return SummaryWriter(str(log_dir))
+
+
+def progress_bar(total: int, desc: str, enabled: bool = True, initial: int = 0, unit: str = "it", **kw):
+    """The one tqdm bar style of every loop (on stderr, width follows the terminal)."""
+    import sys
+
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit=unit, disable=not enabled, dynamic_ncols=True,
+                file=sys.stderr, **kw)

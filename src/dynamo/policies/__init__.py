@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dynamo.policies.base import POLICIES, fit, load_model, make_config, make_policy, save_policy  # noqa: F401
+from dynamo.policies.base import POLICIES, fit, load_model, make_policy_config, make_policy, save_policy  # noqa: F401
 
 
 def train_policy(data, encoder: str, policy: str, out, env: str | None = None, overrides: dict | None = None,
@@ -37,7 +37,7 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
 
     from dynamo.errors import DynamoError
     from dynamo.data.store import EpisodeStore
-    from dynamo.policies.base import Windows
+    from dynamo.policies.base import PolicyWindows
     from dynamo.data.features import store_features
     from dynamo.outputs import building, check_output, input_paths
     from dynamo.utils import seed_everything
@@ -47,7 +47,7 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
     if not store.has_action:
         raise DynamoError(f"{data}: no data/action to imitate")
     overrides = dict(overrides or {})
-    cfg = make_config(policy, preset or env, strict=preset is not None, **overrides)   # checked before encoding
+    cfg = make_policy_config(policy, preset or env, strict=preset is not None, **overrides)   # checked before encoding
     proprio = cfg.proprio_dims
     t0 = time.time()
     feats, info = store_features(store, encoder, proprio_dims=proprio, device=device, progress=progress)
@@ -57,7 +57,7 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
     cfg.obs_dim, cfg.action_dim = int(feats.shape[1]), int(actions.shape[1])
     seed_everything(cfg.seed)
     model = make_policy(policy, cfg)
-    windows = Windows(feats, actions, store.episode_ends, cfg.obs_horizon, cfg.pred_horizon)
+    windows = PolicyWindows(feats, actions, store.episode_ends, cfg.obs_horizon, cfg.pred_horizon)
     out = Path(out)
     with building(out, "train-policy") as tmp:
         t1 = time.time()

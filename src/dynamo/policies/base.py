@@ -92,7 +92,7 @@ def config_from_dict(cls, d: dict, where: str = "policy setting"):
 
 
 # ---- data ------------------------------------------------------------------------------------------------------
-class Windows:
+class PolicyWindows:
     """Training windows over per-step features and actions, inside episodes (see module doc)."""
 
     def __init__(self, feats: np.ndarray, actions: np.ndarray, episode_ends: np.ndarray, obs_horizon: int,
@@ -165,7 +165,7 @@ class Policy(nn.Module):
         self.action_norm = Normalizer(config.action_dim)
 
     # -- statistics and data
-    def prepare(self, windows: Windows) -> None:
+    def prepare(self, windows: PolicyWindows) -> None:
         """Called once before training: normalisation statistics from the training data (kNN also stores it)."""
         self.obs_norm.load_state_dict(Normalizer.zscore(windows.feats.numpy()).state_dict())
         self.action_norm.load_state_dict(Normalizer.minmax(windows.actions.numpy()).state_dict())
@@ -216,7 +216,7 @@ def make_policy(name: str, config: PolicyConfig) -> Policy:
     return policy_class(name)(config)
 
 
-def make_config(name: str, env: str | None = None, strict: bool = False, **overrides) -> PolicyConfig:
+def make_policy_config(name: str, env: str | None = None, strict: bool = False, **overrides) -> PolicyConfig:
     """The policy's config with the env's preset (Tables 11-13) and then ``overrides`` applied.
 
     An env without a preset gets the defaults, unless ``strict`` (a preset asked for by name)."""
@@ -242,7 +242,7 @@ def _lr_lambda(warmup: int, total: int):
     return f
 
 
-def fit(policy: Policy, windows: Windows, log_dir: str | Path | None = None, progress: bool = True,
+def fit(policy: Policy, windows: PolicyWindows, log_dir: str | Path | None = None, progress: bool = True,
         log_every: int = 25) -> dict:
     """Train ``policy`` on ``windows``: each phase with AdamW, warmup + cosine schedule. Returns final logs.
 

@@ -26,7 +26,7 @@ from dynamo.encoders import build_encoder
 from dynamo.ssl.augment import Augment, byol_views
 from dynamo.ssl.base import Objective, embedding_std
 from dynamo.ssl.ema import ema_update, make_target, moco_beta
-from dynamo.ssl.heads import method_options, mlp
+from dynamo.ssl.heads import method_options, projection_mlp
 from dynamo.ssl.lars import lars_for
 
 DEFAULTS = dict(optimizer="lars", lr=0.2, weight_decay=1.5e-6, batch_size=512, epochs=200, warmup_epochs=10,
@@ -59,8 +59,8 @@ class BYOL(Objective):
         self._encoder_config = {"arch": cfg.arch, "arch_kwargs": dict(cfg.arch_kwargs)}
         self.encoder = build_encoder(cfg.arch, **cfg.arch_kwargs)                      # f_theta
         d = self.encoder.embed_dim
-        self.projector = mlp(d, o.proj_hidden, o.proj_dim)                            # g_theta
-        self.predictor = mlp(o.proj_dim, o.proj_hidden, o.proj_dim)                   # q_theta
+        self.projector = projection_mlp(d, o.proj_hidden, o.proj_dim)                            # g_theta
+        self.predictor = projection_mlp(o.proj_dim, o.proj_hidden, o.proj_dim)                   # q_theta
         self.target_encoder = make_target(self.encoder)                               # f_xi
         self.target_projector = make_target(self.projector)                           # g_xi
         a1, a2 = byol_views(crop_scale=(o.crop_min, 1.0), flip_p=0.5 if o.flip else 0.0)

@@ -18,7 +18,7 @@ def method_options(cfg, options_cls, **defaults):
     return options_cls(**{**defaults, **given})
 
 
-def mlp(in_dim: int, hidden: int, out_dim: int, layers: int = 2, last_bn: bool = False, bias: bool = True) -> nn.Sequential:
+def projection_mlp(in_dim: int, hidden: int, out_dim: int, layers: int = 2, last_bn: bool = False, bias: bool = True) -> nn.Sequential:
     """Linear-BN-ReLU x (layers-1), then Linear [+ BN without affine] (BYOL's and MoCo-v3's heads)."""
     mods, d = [], in_dim
     for _ in range(layers - 1):

@@ -25,7 +25,7 @@ from dynamo.encoders import build_encoder
 from dynamo.ssl.augment import Augment, byol_views
 from dynamo.ssl.base import Objective, embedding_std
 from dynamo.ssl.ema import ema_update, make_target, moco_beta
-from dynamo.ssl.heads import method_options, mlp
+from dynamo.ssl.heads import method_options, projection_mlp
 from dynamo.ssl.lars import lars_for
 
 DEFAULTS = dict(optimizer="lars", lr=0.6, weight_decay=1e-6, batch_size=1024, epochs=200, warmup_epochs=10,
@@ -60,8 +60,8 @@ class MoCoV3(Objective):
         self._encoder_config = {"arch": cfg.arch, "arch_kwargs": dict(cfg.arch_kwargs)}
         self.encoder = build_encoder(cfg.arch, **cfg.arch_kwargs)                      # f
         d = self.encoder.embed_dim
-        self.projector = mlp(d, o.mlp_dim, o.dim, layers=2, last_bn=True, bias=False)  # g
-        self.predictor = mlp(o.dim, o.mlp_dim, o.dim, layers=2, last_bn=False, bias=False)  # h
+        self.projector = projection_mlp(d, o.mlp_dim, o.dim, layers=2, last_bn=True, bias=False)  # g
+        self.predictor = projection_mlp(o.dim, o.mlp_dim, o.dim, layers=2, last_bn=False, bias=False)  # h
         self.target_encoder = make_target(self.encoder)                               # f_m
         self.target_projector = make_target(self.projector)                           # g_m
         a1, a2 = byol_views(crop_scale=(o.crop_min, 1.0))

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import torch
 
-from dynamo.policies.base import Policy, Windows
+from dynamo.policies.base import Policy, PolicyWindows
 from dynamo.policies.knn.configuration import KNNConfig
 
 
@@ -43,7 +43,7 @@ class KNNPolicy(Policy):
             scale[-k:] = ((s / (1 - s)) * (c.obs_dim - k) / k) ** 0.5
         self.register_buffer("scale", scale.repeat(c.obs_horizon), persistent=False)      # (h*D,)
 
-    def prepare(self, windows: Windows) -> None:
+    def prepare(self, windows: PolicyWindows) -> None:
         super().prepare(windows)
         idx = torch.arange(len(windows))
         b = self.normalize_batch(windows.batch(idx), train=False)
