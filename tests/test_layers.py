@@ -19,7 +19,7 @@ LAYERS = [
     ("data",),                                               # store, windows, images, features (embedding cache), formats
     ("envs",),                                               # simulators, experts, the one episode loop, collect
     ("ssl",),                                                # objectives
-    ("config", "train"),                                     # presets and the one pretraining loop
+    ("config", "checkpoint", "train"),                       # presets, the one pretraining loop, its checkpoints
     ("policies",),
     ("eval",),
     ("experiments",),                                        # tables, stages, reproduce, quickstart

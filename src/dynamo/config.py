@@ -194,7 +194,11 @@ def parse_sets(items) -> dict:
     return out
 
 
-def make_config(preset: str = "pusht", overrides: dict | None = None, ablation: str | None = None) -> PretrainConfig:
+def make_config(preset: str = "pusht", overrides: dict | None = None, ablation: str | None = None,
+                method_defaults: bool = False) -> PretrainConfig:
+    """The preset (an env's Tables 7-10 row), then the ablation (Table 5), then with ``method_defaults`` the
+    baseline's own settings (``DEFAULTS`` of its ``dynamo.ssl`` module: BYOL's LARS, batch and epochs...), then
+    ``overrides``. ``dynamo pretrain`` and ``dynamo reproduce`` pass ``method_defaults=True``."""
     if preset not in PRESETS:
         raise DynamoError(f"unknown preset {preset!r}; known: {', '.join(sorted(PRESETS))}")
     d = dict(PRESETS[preset], preset=preset)
@@ -202,5 +206,10 @@ def make_config(preset: str = "pusht", overrides: dict | None = None, ablation: 
         if ablation not in ABLATIONS:
             raise DynamoError(f"unknown ablation {ablation!r}; known: {', '.join(ABLATIONS)}")
         d.update(ABLATIONS[ablation])
+    method = (overrides or {}).get("method", d.get("method", "dynamo"))
+    if method_defaults and method != "dynamo":
+        from dynamo.ssl import objective_module
+
+        d.update(getattr(objective_module(method), "DEFAULTS", {}))
     d.update(overrides or {})
     return PretrainConfig.from_dict(d)

@@ -37,12 +37,9 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
-import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 import torch.distributed as dist
 
@@ -50,118 +47,9 @@ from dynamo.errors import DynamoError
 from dynamo.config import PretrainConfig
 from dynamo.data.store import EpisodeStore
 from dynamo.data.windows import WindowBatches, split_episodes
+from dynamo.checkpoint import load_checkpoint, read_latest, save_checkpoint
 from dynamo.settings import one_line
-from dynamo.utils import bf16_supported, make_adamw, write_json
-
-
-def lr_factor(step: int, total: int, warmup: int, schedule: str) -> float:
-    if schedule == "constant":
-        return 1.0
-    if warmup > 0 and step < warmup:
-        return (step + 1) / warmup
-    progress = (step - warmup) / max(1, total - warmup)
-    return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
-
-
-# ---- checkpoints: safetensors for tensors, JSON for everything else (nothing pickled is ever loaded) --------
-def _flatten_optim(opt: torch.optim.Optimizer) -> tuple[dict, dict]:
-    sd = opt.state_dict()
-    tensors, meta = {}, {"param_groups": sd["param_groups"], "state": {}}
-    for pid, st in sd["state"].items():
-        meta["state"][str(pid)] = {}
-        for k, v in st.items():
-            if torch.is_tensor(v):
-                tensors[f"{pid}.{k}"] = v.detach().cpu().contiguous()
-                meta["state"][str(pid)][k] = "__tensor__"
-            else:
-                meta["state"][str(pid)][k] = v
-    return tensors, meta
-
-
-def _unflatten_optim(tensors: dict, meta: dict) -> dict:
-    state = {}
-    for pid, st in meta["state"].items():
-        state[int(pid)] = {k: (tensors[f"{pid}.{k}"] if v == "__tensor__" else v) for k, v in st.items()}
-    return {"state": state, "param_groups": meta["param_groups"]}
-
-
-def save_checkpoint(run: Path, step: int, model: torch.nn.Module, opt, extra: dict, keep: int = 2) -> Path:
-    from safetensors.torch import save_file
-
-    ckdir = run / "ckpt"
-    final = ckdir / f"step-{step:07d}"
-    tmp = ckdir / f".step-{step:07d}.tmp"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp / "model.safetensors"))
-    otensors, ometa = _flatten_optim(opt)
-    save_file(otensors, str(tmp / "optim.safetensors"))
-    rng = {"torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        rng["cuda"] = torch.cuda.get_rng_state()
-    save_file(rng, str(tmp / "rng.safetensors"))
-    (tmp / "state.json").write_text(json.dumps({"step": step, "optim": ometa, **extra}, default=float))
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
-    write_json(ckdir / "LATEST", {"step": step, "dir": final.name})
-    for old in sorted(p for p in ckdir.glob("step-*") if p != final)[:-max(keep - 1, 0) or None]:
-        shutil.rmtree(old, ignore_errors=True)
-    return final
-
-
-def _match_param_layout(opt: torch.optim.Optimizer) -> None:
-    """Give each loaded optimiser state tensor shaped like its parameter the parameter's memory format: they are
-    saved contiguous, and the fused AdamW step pairs elements by memory position, so a channels_last weight with
-    contiguous moments would be updated with another element's moments."""
-    for group in opt.param_groups:
-        for p in group["params"]:
-            st = opt.state.get(p, {})
-            for k, v in st.items():
-                if torch.is_tensor(v) and v.shape == p.shape and v.stride() != p.stride():
-                    st[k] = torch.empty_like(p, dtype=v.dtype).copy_(v)
-
-
-def read_latest(run: Path) -> dict | None:
-    """``RUN/ckpt/LATEST`` as {"step": int, "dir": "step-..."}, None when there is none; anything else in it is a
-    DynamoError naming the file (nothing is written or trained first)."""
-    latest = Path(run) / "ckpt" / "LATEST"
-    if not latest.is_file():
-        return None
-    try:
-        d = json.loads(latest.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DynamoError(f"{latest}: corrupt checkpoint pointer, not JSON ({one_line(e)})") from None
-    ok = (isinstance(d, dict) and isinstance(d.get("step"), int) and not isinstance(d["step"], bool)
-          and d["step"] >= 0 and isinstance(d.get("dir"), str) and d["dir"].startswith("step-") and "/" not in d["dir"])
-    if not ok:
-        raise DynamoError(f"{latest}: corrupt checkpoint pointer: expected {{\"step\": N, \"dir\": \"step-...\"}}, "
-                          f"got {latest.read_text()[:80]!r}")
-    return d
-
-
-def load_checkpoint(run: Path, model: torch.nn.Module, opt) -> dict:
-    from safetensors.torch import load_file
-
-    latest = read_latest(run)
-    if latest is None:
-        raise DynamoError(f"{run}: nothing to resume (no ckpt/LATEST)")
-    d = run / "ckpt" / latest["dir"]
-    try:
-        model.load_state_dict(load_file(str(d / "model.safetensors")))
-        state = json.loads((d / "state.json").read_text())
-        opt.load_state_dict(_unflatten_optim(load_file(str(d / "optim.safetensors")), state["optim"]))
-        _match_param_layout(opt)
-        rng = load_file(str(d / "rng.safetensors"))
-    except DynamoError:
-        raise
-    except Exception as e:
-        raise DynamoError(f"{d}: corrupt checkpoint ({one_line(e)})") from None
-    torch.set_rng_state(rng["torch"])
-    if "cuda" in rng and torch.cuda.is_available():
-        torch.cuda.set_rng_state(rng["cuda"])
-    return state
+from dynamo.utils import bf16_supported, lr_factor, progress_bar, tensorboard_writer, write_json
 
 
 # ---- the trainer ------------------------------------------------------------------------------------------
@@ -234,7 +122,7 @@ class Trainer:
             torch.backends.cudnn.benchmark = True           # fixed shapes: pick the fastest convolutions once
             torch.set_float32_matmul_precision("high")      # TF32 for what autocast leaves in float32
 
-        from dynamo.ssl import build_objective, objective_module
+        from dynamo.ssl import build_objective
 
         action_dim = self.store.data["action"].shape[1] if self.store.has_action else 0
         torch.manual_seed(cfg.seed)
@@ -254,12 +142,7 @@ class Trainer:
             torch.nn.parallel.DistributedDataParallel(self.objective, device_ids=[self.device] if self.device.type == "cuda" else None)
             if self.ddp else self.objective
         )
-        mod = objective_module(cfg.method)
-        params = [p for p in self.objective.parameters() if p.requires_grad]
-        if hasattr(mod, "configure_optimizer"):
-            self.opt = mod.configure_optimizer(self.objective, cfg)
-        else:
-            self.opt = make_adamw(params, cfg.lr, tuple(cfg.betas), cfg.weight_decay)
+        self.opt = self.objective.configure_optimizer(cfg)     # AdamW (fused where it can be); LARS for BYOL / MoCo
 
         self.train_eps, self.val_eps = split_episodes(self.store.n_episodes, cfg.val_fraction, cfg.seed)
         window = self.objective.window
@@ -414,20 +297,9 @@ class Trainer:
             if main:
                 self.log(f"resumed {self.run} at step {self.step}/{self.total_steps}")
 
-        tb = None
-        if main:
-            try:
-                from torch.utils.tensorboard import SummaryWriter
-
-                tb = SummaryWriter(str(self.run / "tb"))
-            except Exception:  # tensorboard missing: JSON log only
-                tb = None
-        bar = None
-        if main and self.progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=self.total_steps, initial=self.step, desc=f"pretrain {cfg.method}", dynamic_ncols=True,
-                       file=sys.stderr)
+        tb = tensorboard_writer(self.run / "tb") if main else None   # None without tensorboard: JSON log only
+        bar = (progress_bar(self.total_steps, f"pretrain {cfg.method}", initial=self.step)
+               if main and self.progress else None)
         logf = open(self.run / "log.jsonl", "a") if main else None
         self.model.train()
         frames_per_step = self.images_per_step

@@ -1,8 +1,8 @@
 """Self-supervised objectives, one small module each, all trained by the one trainer (dynamo.train).
 
 Each module listed in :data:`OBJECTIVES` defines ``build(cfg: PretrainConfig, n_views: int, action_dim: int)
--> Objective`` (see dynamo.ssl.base). It may also define ``configure_optimizer(objective, cfg)`` to replace
-the default AdamW (BYOL and MoCo-v3 use LARS), and ``DEFAULTS`` (dict of PretrainConfig overrides that the
+-> Objective`` (see dynamo.ssl.base; an objective's ``configure_optimizer(cfg)`` method may replace the
+default AdamW: BYOL and MoCo-v3 use LARS), and may define ``DEFAULTS`` (dict of PretrainConfig overrides that the
 method's paper prescribes: batch size, lr, epochs...).
 """
 

@@ -32,6 +32,14 @@ class Objective(nn.Module):
     def on_step(self, step: int, total_steps: int) -> None:
         pass
 
+    def configure_optimizer(self, cfg):
+        """The optimiser the trainer steps: AdamW over the trainable parameters (fused where it can be). BYOL and
+        MoCo-v3 override it with LARS, MAE with AdamW without decay on norms, biases and tokens."""
+        from dynamo.utils import make_adamw
+
+        return make_adamw([p for p in self.parameters() if p.requires_grad], cfg.lr, tuple(cfg.betas),
+                          cfg.weight_decay)
+
     def encoder_config(self) -> dict:
         return dict(getattr(self, "_encoder_config", {"arch": "resnet18", "arch_kwargs": {}}))
 

@@ -76,6 +76,9 @@ class BYOL(Objective):
             x2 = x
         return x.flatten(0, 1), x2.flatten(0, 1)
 
+    def configure_optimizer(self, cfg):
+        return lars_for(self, cfg, momentum=self.opts.momentum, lr_batch_scaling=self.opts.lr_batch_scaling)
+
     def forward(self, batch: dict) -> dict:
         x1, x2 = self.pairs(batch["frames"])
         n = x1.shape[0]
@@ -97,11 +100,3 @@ class BYOL(Objective):
 
 def build(cfg, n_views: int = 1, action_dim: int = 0) -> BYOL:
     return BYOL(cfg, temporal=cfg.method == "byol_t", opts=method_options(cfg, BYOLOptions))
-
-
-def configure_optimizer(objective: BYOL, cfg):
-    o = objective.opts
-    if cfg.optimizer == "adamw":
-        return torch.optim.AdamW([p for p in objective.parameters() if p.requires_grad], lr=cfg.lr,
-                                 betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
-    return lars_for(objective, cfg, momentum=o.momentum, lr_batch_scaling=o.lr_batch_scaling)

@@ -55,12 +55,15 @@ class LARS(torch.optim.Optimizer):
 
 
 def lars_for(objective: torch.nn.Module, cfg, momentum: float = 0.9, lr_batch_scaling: bool = True) -> LARS:
-    """LARS over the objective's trainable parameters with cfg.lr / cfg.weight_decay.
+    """LARS over the objective's trainable parameters with cfg.lr / cfg.weight_decay (``cfg.optimizer ==
+    "adamw"``: plain AdamW instead, for BYOL / MoCo-v3 runs that ask for it).
 
     lr_batch_scaling: BYOL and MoCo-v3 state the learning rate for batch 256 (lr = base_lr * batch / 256);
     the trainer multiplies every group's lr by its ``lr_scale``, so the scaled value is what is applied.
     """
     params = [p for p in objective.parameters() if p.requires_grad]
+    if cfg.optimizer == "adamw":
+        return torch.optim.AdamW(params, lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
     scale = cfg.batch_size / 256.0 if lr_batch_scaling else 1.0
     return LARS([{"params": params, "lr_scale": scale}], lr=cfg.lr * scale, weight_decay=cfg.weight_decay,
                 momentum=momentum)

@@ -95,6 +95,16 @@ class MAE(Objective):
             self._dec_pos[key] = table.to(device)
         return self._dec_pos[key]
 
+    def configure_optimizer(self, cfg):
+        """AdamW; no weight decay on biases, norm weights and tokens (ndim <= 1 or the cls/mask tokens)."""
+        decay, no_decay = [], []
+        for name, prm in self.named_parameters():
+            if not prm.requires_grad:
+                continue
+            (no_decay if prm.ndim <= 1 or name.endswith(("cls_token", "mask_token")) else decay).append(prm)
+        return torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay},
+                                  {"params": no_decay, "weight_decay": 0.0}], lr=cfg.lr, betas=tuple(cfg.betas))
+
     def forward(self, batch: dict) -> dict:
         enc = self.encoder
         x = enc.prepare(batch["frames"][:, 0].flatten(0, 1))          # (B V, 3, H, W), normalised
@@ -126,14 +136,3 @@ class MAE(Objective):
 
 def build(cfg, n_views: int = 1, action_dim: int = 0) -> MAE:
     return MAE(cfg, method_options(cfg, MAEOptions))
-
-
-def configure_optimizer(objective: MAE, cfg):
-    """AdamW; no weight decay on biases, norm weights and tokens (ndim <= 1 or the cls/mask tokens)."""
-    decay, no_decay = [], []
-    for name, prm in objective.named_parameters():
-        if not prm.requires_grad:
-            continue
-        (no_decay if prm.ndim <= 1 or name.endswith(("cls_token", "mask_token")) else decay).append(prm)
-    return torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay},
-                              {"params": no_decay, "weight_decay": 0.0}], lr=cfg.lr, betas=tuple(cfg.betas))

@@ -67,6 +67,9 @@ class MoCoV3(Objective):
         a1, a2 = byol_views(crop_scale=(o.crop_min, 1.0))
         self.aug1, self.aug2 = Augment(a1), Augment(a2)
 
+    def configure_optimizer(self, cfg):
+        return lars_for(self, cfg, momentum=self.opts.momentum, lr_batch_scaling=self.opts.lr_batch_scaling)
+
     def forward(self, batch: dict) -> dict:
         x = batch["frames"][:, 0].flatten(0, 1)               # (B V, 3, H, W)
         n = x.shape[0]
@@ -90,11 +93,3 @@ class MoCoV3(Objective):
 
 def build(cfg, n_views: int = 1, action_dim: int = 0) -> MoCoV3:
     return MoCoV3(cfg, opts=method_options(cfg, MoCoOptions))
-
-
-def configure_optimizer(objective: MoCoV3, cfg):
-    o = objective.opts
-    if cfg.optimizer == "adamw":
-        return torch.optim.AdamW([p for p in objective.parameters() if p.requires_grad], lr=cfg.lr,
-                                 betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
-    return lars_for(objective, cfg, momentum=o.momentum, lr_batch_scaling=o.lr_batch_scaling)
