@@ -7,8 +7,9 @@ size; "steps/s" includes physics (12 substeps at 120 Hz, IK), the oracle and Tin
 views. The same loop without rendering, and at 96 px with the arm's full visual meshes (``light_arm=False``),
 are printed for comparison. Each figure is the best of two runs.
 
-Policies: seeds 0 .. N-1, state-only (no rendering): the oracle in the mode ``MODES[seed % 4]`` and a
-uniform random policy (the env's action space seeded with the episode seed, as ``dynamo eval`` does),
+Policies: seeds 0 .. N-1, state-only (no rendering), through the one episode loop (dynamo.envs.episode): the
+oracle in the mode ``MODES[seed % 4]`` and a uniform random policy (the env's action space seeded with the
+episode seed, as ``dynamo eval`` does),
 reported with the paper's metric (mean blocks in target, 0-2) and the fractions with >= 1 and with 2.
 """
 
@@ -24,6 +25,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from dynamo.envs import blockpush as bp  # noqa: E402
+from dynamo.envs.episode import run_episode  # noqa: E402
+from dynamo.eval.rollout import RandomPolicy  # noqa: E402
 
 
 def steps_per_s(steps: int, **env_kw) -> float:
@@ -46,20 +49,17 @@ def steps_per_s(steps: int, **env_kw) -> float:
 
 def policies(n: int) -> None:
     env = bp.make_env(image_size=32, render=False)
-    ex = bp.make_expert(env)
+    random = RandomPolicy()
+    random.bind_env(env)
     rows = {}
-    for name in ("oracle", "random"):
+    for name, policy in (("oracle", bp.make_expert(env)), ("random", random)):
         per, modes, lengths = [], collections.Counter(), []
         t0 = time.perf_counter()
         for s in range(n):
+            # the one episode loop: the oracle takes its mode from the reset seed, the action space is seeded with it
+            ep = run_episode(env, policy, s, env.cfg.max_steps, record=False)
             if name == "oracle":
-                ex.reset(mode=bp.mode_for_seed(s))
-                policy = ex.act
-                modes["-".join(ex.mode)] += 1
-            else:
-                env.action_space.seed(s)
-                policy = lambda obs: env.action_space.sample()  # noqa: E731
-            ep = bp.rollout(env, policy, seed=s, record=False)
+                modes["-".join(policy.mode)] += 1
             per.append(bp.episode_metrics(ep["infos"]))
             lengths.append(len(ep["infos"]))
         agg = bp.aggregate_metrics(per)

@@ -15,32 +15,39 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
-
-from dynamo.envs.collect import collect  # noqa: E402
 from dynamo.envs import pusht  # noqa: E402
+from dynamo.envs.collect import collect  # noqa: E402
+from dynamo.envs.episode import run_episode  # noqa: E402
+
+
+class TimedExpert:
+    """Push-T's expert, timed: before each action it renders the frame (the env itself renders nothing), then plans."""
+
+    def __init__(self, env):
+        self.env, self.expert = env, pusht.make_expert(env)
+        self.plan_s = self.render_s = 0.0
+
+    def reset(self):
+        self.expert.reset()
+
+    def act(self, obs):
+        t0 = time.perf_counter()
+        self.env.render()
+        t1 = time.perf_counter()
+        action = self.expert.act(obs)
+        self.render_s, self.plan_s = self.render_s + t1 - t0, self.plan_s + time.perf_counter() - t1
+        return action
 
 
 def split_one_episode(seed: int, size: int) -> dict:
-    """Time one expert episode, split into planning (expert.act), env steps and rendering."""
+    """Time one expert episode (the one episode loop), split into planning (expert.act), env steps and rendering."""
     env = pusht.make_env(image_size=size, render=False)
-    expert = pusht.make_expert(env)
-    obs, _ = env.reset(seed=seed)
-    expert.reset()
-    t_plan = t_step = t_render = 0.0
-    steps, done = 0, False
-    while not done:
-        t0 = time.perf_counter()
-        env.render()
-        t1 = time.perf_counter()
-        a = expert.act(obs)
-        t2 = time.perf_counter()
-        obs, _, term, trunc, _ = env.step(a)
-        t3 = time.perf_counter()
-        t_render, t_plan, t_step = t_render + t1 - t0, t_plan + t2 - t1, t_step + t3 - t2
-        steps += 1
-        done = term or trunc
-    return {"steps": steps, "plan_s": t_plan, "step_s": t_step, "render_s": t_render}
+    expert = TimedExpert(env)
+    t0 = time.perf_counter()
+    ep = run_episode(env, expert, seed, env.max_steps, record=False)
+    total = time.perf_counter() - t0
+    return {"steps": len(ep["infos"]), "plan_s": expert.plan_s, "step_s": total - expert.plan_s - expert.render_s,
+            "render_s": expert.render_s}
 
 
 def _cpu() -> float:

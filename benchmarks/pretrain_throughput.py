@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from dynamo.config import make_config
-from dynamo.data.store import write_store
+from dynamo.data.writer import write_store
 from dynamo.data.windows import WindowBatches
 from dynamo.envs.toy import expert_episode
 from dynamo.ssl.dynamo import DynaMo

@@ -12,7 +12,7 @@ torch.set_num_threads(int(os.environ.get("DYNAMO_TEST_THREADS", "2")))
 
 
 def make_toy_store(path, episodes=8, image_size=32, seed=0, views=1):
-    from dynamo.data.store import write_store
+    from dynamo.data.writer import write_store
     from dynamo.envs.toy import STATE_NAMES, expert_episode
 
     def gen():

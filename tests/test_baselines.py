@@ -16,7 +16,7 @@ import torch
 
 from dynamo import DynamoError
 from dynamo.config import make_config
-from dynamo.data.store import write_store
+from dynamo.data.writer import write_store
 from dynamo.envs.toy import expert_episode
 from dynamo.train import Trainer
 

@@ -8,6 +8,7 @@ pytest.importorskip("pybullet")
 
 from dynamo.envs import base as envs  # noqa: E402
 from dynamo.envs import blockpush as bp  # noqa: E402
+from dynamo.envs.experts.blockpush_expert import MODES, mode_for_seed  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -67,12 +68,12 @@ def test_blocks_in_target_counts_distinct_targets_within_tolerance():
 
 
 def test_modes_balanced_and_oracle_plans_follow_them(env):
-    modes = [bp.mode_for_seed(s) for s in range(40)]
-    assert {m: modes.count(m) for m in bp.MODES} == {m: 10 for m in bp.MODES}
+    modes = [mode_for_seed(s) for s in range(40)]
+    assert {m: modes.count(m) for m in MODES} == {m: 10 for m in MODES}
     ex = bp.make_expert(env)
     env.reset(seed=6)
     ex.reset()                                # default: the mode of the env's reset seed
-    assert ex.mode == bp.mode_for_seed(6) == ("green", "same")
+    assert ex.mode == mode_for_seed(6) == ("green", "same")
     assert ex.plan == [(1, 1), (0, 0)]
     ex.reset(mode=("red", "opposite"))
     assert ex.plan == [(0, 1), (1, 0)]
@@ -90,11 +91,12 @@ def test_metrics():
 
 
 def test_oracle_episodes_to_two_view_store(tmp_path):
-    from dynamo.data.store import EpisodeStore, write_store
+    from dynamo.data.store import EpisodeStore
+    from dynamo.data.writer import write_store
 
     seeds = [0, 1, 2, 3]                      # one of each mode
     eps = [bp.expert_episode(s, image_size=32) for s in seeds]
-    assert sorted(e["mode"] for e in eps) == sorted("-".join(m) for m in bp.MODES)
+    assert sorted(e["mode"] for e in eps) == sorted("-".join(m) for m in MODES)
     for s, e in zip(seeds, eps):
         T = len(e["action"])
         assert e["success"] and e["metrics"]["seed"] == s and e["metrics"]["blocks_in_target"] == 2

@@ -63,7 +63,7 @@ def test_state_encoder_and_proprio(toy_store):
 
 
 def _store(path, seed, overwrite=False):
-    from dynamo.data.store import write_store
+    from dynamo.data.writer import write_store
 
     rng = np.random.default_rng(seed)
     eps = [{"frames": rng.integers(0, 255, (6, 1, 16, 16, 3), dtype=np.uint8), "action": np.zeros((6, 2), np.float32)}

@@ -56,6 +56,20 @@ def test_random_policy_in_two_workers_is_seeded_and_poor():
         assert ea["final_coverage"] == eb["final_coverage"] and ea["max_coverage"] == eb["max_coverage"]
 
 
+def test_toy_expert_episodes_do_not_depend_on_the_workers():
+    """The toy expert's noise is reseeded from each episode's seed (as when demonstrations are made), so its
+    evaluation is the same episodes for 1 and 2 workers (it used to carry one noise stream across a worker's
+    episodes)."""
+    from functools import partial
+
+    one = rollout.evaluate("toy_fixed", partial(rollout.ExpertPolicy, "toy_fixed"), 4, workers=1, image_size=16,
+                           progress=False)
+    two = rollout.evaluate("toy_fixed", partial(rollout.ExpertPolicy, "toy_fixed"), 4, workers=2, image_size=16,
+                           progress=False)
+    assert [e["steps"] for e in one["episodes"]] == [e["steps"] for e in two["episodes"]]
+    assert [e["final_distance"] for e in one["episodes"]] == [e["final_distance"] for e in two["episodes"]]
+
+
 def test_any_policy_object_runs_to_the_step_limit():
     res = rollout.evaluate("pusht", HoldPolicy, 2, seed=5, image_size=16, max_steps=7, progress=False)
     assert [e["steps"] for e in res["episodes"]] == [7, 7]
@@ -102,7 +116,7 @@ def test_video_tiles_views_side_by_side(tmp_path):
 def test_cli_eval_a_trained_policy_dir(tmp_path, capsys):
     """POLICY_DIR goes through dynamo.load_policy; the env defaults to the one its training data came from."""
     pytest.importorskip("torch")
-    from dynamo.data.store import write_store
+    from dynamo.data.writer import write_store
 
     rng = np.random.default_rng(0)
     eps = [{"frames": rng.integers(0, 255, (20, 1, 16, 16, 3), dtype=np.uint8),

@@ -114,7 +114,7 @@ def test_act_on_named_cameras_in_store_order(tmp_path, encoder_run):
     """Two cameras imported as [front, wrist]: a dict in any key order is put back in that order; a wrong size is
     resized as the importer resizes; a missing camera or a wrong view count is a clear error."""
     from dynamo.data.images import resize_frame
-    from dynamo.data.store import write_store
+    from dynamo.data.writer import write_store
     from dynamo.envs.toy import expert_episode
 
     def eps():
@@ -144,7 +144,7 @@ def test_act_on_named_cameras_in_store_order(tmp_path, encoder_run):
 def test_offline_eval_matches_cameras_by_name(tmp_path, encoder_run, fp32):
     """A policy on the front camera alone, evaluated on demos recorded with [wrist, front]: frames are picked by
     camera name, so 1-NN on its own training demos replays their actions exactly."""
-    from dynamo.data.store import write_store
+    from dynamo.data.writer import write_store
     from dynamo.envs.toy import expert_episode
     from dynamo.eval.offline import evaluate_offline
 

@@ -3,7 +3,8 @@ import pytest
 import zarr
 
 from dynamo import DynamoError
-from dynamo.data.store import EpisodeStore, EpisodeWriter, write_store
+from dynamo.data.store import EpisodeStore
+from dynamo.data.writer import EpisodeWriter, write_store
 from dynamo.data.windows import WindowBatches, split_episodes, window_starts
 
 
@@ -102,7 +103,7 @@ def test_windows_cover_last_frame_and_split_by_episode(tmp_path):
 def test_segments_cover_every_window_once_per_epoch(tmp_path):
     """Segments of L frames tile each episode's windows: one epoch trains on every window exactly once, windows
     past an episode's end are marked invalid, and L = W gives exactly the one-window sampler."""
-    from dynamo.data.store import write_store
+    from dynamo.data.writer import write_store
 
     rng = np.random.default_rng(0)
     lens = [9, 4, 15, 6]
@@ -162,3 +163,17 @@ def test_resume_trusts_only_the_committed_count(tmp_path):
     w.add_episode(**eps[2])
     ref = write_store(tmp_path / "ref", eps, attrs={"seed": 1})
     np.testing.assert_array_equal(w.commit().frames(0, 18), ref.frames(0, 18))
+
+
+def test_attrs_differ_is_the_one_comparison_of_dataset_attrs():
+    """dynamo.data.store.attrs_differ: JSON values (a tuple is a list), ``views`` ignored, keys of either side count
+    unless only_wanted, and the differences named in ``want``'s order."""
+    from dynamo.data.store import attrs_differ
+
+    want = {"env": "toy", "image_size": 32, "names": ("a", "b")}
+    assert attrs_differ({"env": "toy", "image_size": 32, "names": ["a", "b"], "views": ["img"]}, want) is None
+    assert attrs_differ({"image_size": 64, "env": "pusht", "names": ["a", "b"]}, want) == \
+        "env='pusht', not 'toy', image_size=64, not 32"
+    assert attrs_differ({**want, "extra": 1}, want) == "extra=1, not None"
+    assert attrs_differ({**want, "extra": 1}, want, only_wanted=True) is None
+    assert attrs_differ({"env": "toy"}, want, only_wanted=True) == "image_size=None, not 32, names=None, not ['a', 'b']"

@@ -101,3 +101,41 @@ def test_fixed_arm_world_moves_the_arm_base_not_the_target():
     pivots = np.array(pivots)
     assert np.allclose(targets, toy_fixed.TARGET)
     assert len(set(pivots[:, 1].round(3))) == 2 and np.ptp(pivots[:, 0]) > 0.2   # top or bottom edge, anywhere along it
+
+
+def test_one_episode_loop_pairs_observations_with_actions_and_keeps_the_terminal_frame_as_declared():
+    """dynamo.envs.episode.run_episode: frame/state t is what action t saw, infos are the step infos only, and the
+    terminal observation is kept (with the last or a zero action) only when the env terminated the episode."""
+    from dynamo.envs.episode import run_episode
+    from dynamo.envs.experts.toy_expert import ToyExpert
+
+    env = toy.ToyPushEnv(image_size=16)
+    runs = {rule: run_episode(env, ToyExpert(env, seed=1), 0, env.max_steps, terminal_action=rule)
+            for rule in (None, "hold", "zero")}
+    plain = runs[None]
+    T = len(plain["infos"])
+    assert plain["terminated"] and not plain["truncated"] and T < env.max_steps
+    assert plain["frames"].shape == (T, 1, 16, 16, 3) and plain["state"].shape == (T, 8) and plain["action"].shape == (T, 2)
+    assert np.array_equal(plain["state"][0], env.reset(seed=0)[0]["state"])          # the reset observation comes first
+    assert np.array_equal(plain["final_obs"]["state"], runs["hold"]["state"][-1])   # the kept frame is the last obs
+    for rule, last in (("hold", plain["action"][-1]), ("zero", np.zeros(2, np.float32))):
+        ep = runs[rule]
+        assert len(ep["action"]) == len(ep["frames"]) == len(ep["state"]) == T + 1 and len(ep["infos"]) == T
+        assert np.array_equal(ep["action"][:T], plain["action"]) and np.array_equal(ep["action"][-1], last)
+    # cut short by max_steps (or truncated by the env): no terminal frame, whatever the rule
+    cut = run_episode(env, ToyExpert(env, seed=1), 0, 5, terminal_action="hold")
+    assert len(cut["action"]) == len(cut["infos"]) == 5 and not cut["terminated"]
+    assert run_episode(env, ToyExpert(env, seed=1), 0, 5, record=False)["frames"] is None
+    with pytest.raises(ValueError, match="terminal_action"):
+        run_episode(env, ToyExpert(env, seed=1), 0, 5, terminal_action="stay")
+
+
+def test_toy_demonstrations_and_evaluation_count_the_same_steps():
+    """The toy's metrics count env steps (the step infos): an expert_episode's ``steps`` is its number of actions
+    (no terminal frame), and evaluation reports the same count (it used to report one step fewer)."""
+    from dynamo.eval.rollout import RandomPolicy, evaluate
+
+    e = toy.expert_episode(0, 16)
+    assert e["metrics"]["steps"] == len(e["action"]) and toy.TERMINAL_ACTION is None
+    r = evaluate("toy", RandomPolicy, 2, image_size=16, max_steps=7, progress=False)
+    assert [ep["steps"] for ep in r["episodes"]] == [7, 7] and r["summary"]["steps"] == 14

@@ -5,17 +5,20 @@ Contract (every env in dynamo.envs):
   ``{"pixels": (V, H, W, 3) uint8, "state": (ds,) float32}``; ``step(action)`` returns gymnasium's 5-tuple
   and ``info`` carries the benchmark's per-step quantities (e.g. ``coverage`` for Push-T).
 - ``make_expert(name, env)`` returns an object with ``reset()`` and ``act(obs) -> action`` (it may read the
-  env's internal state: it is a scripted oracle, not a learned policy).
-- ``episode_metrics(name, infos)`` turns the list of per-step ``info`` dicts of one episode into the
-  benchmark's per-episode numbers (e.g. ``final_coverage``), and ``aggregate_metrics(name, per_episode)``
-  into the reported means.
+  env's internal state: it is a scripted oracle, not a learned policy; the experts live in dynamo.envs.experts).
+- ``episode_metrics(name, infos)`` turns the list of per-step ``info`` dicts of one episode (one per env
+  step; the reset's info is not among them) into the benchmark's per-episode numbers (e.g.
+  ``final_coverage``), and ``aggregate_metrics(name, per_episode)`` into the reported means.
+- the module's ``expert_episode(seed, image_size)`` (what ``dynamo collect`` stores) runs its expert through
+  the one episode loop, ``dynamo.envs.episode.run_episode``, which evaluation (``dynamo.eval.rollout``) uses
+  too; the module's ``TERMINAL_ACTION`` (``"hold"``, ``"zero"`` or None) declares whether a demonstration
+  the env terminated keeps its terminal observation, and with which action (see dynamo.envs.episode).
 """
 
 from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
-from typing import Callable
 
 from dynamo.errors import DynamoError
 
@@ -71,5 +74,3 @@ def episode_metrics(name: str, infos: list[dict]) -> dict:
 def aggregate_metrics(name: str, per_episode: list[dict]) -> dict:
     return env_module(name).aggregate_metrics(per_episode)
 
-
-Factory = Callable[..., object]

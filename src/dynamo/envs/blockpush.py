@@ -26,9 +26,10 @@ cameras rendered offscreen with pybullet's TinyRenderer (CPU); ``render=False`` 
 fast state-only rollouts. ``info["blocks_in_target"]`` (0, 1 or 2) is reported every step; the episode
 terminates when it reaches 2 and is truncated at 350 steps.
 
-The scripted oracle (``make_expert``) pushes each block from behind toward its target, approaching via
-waypoints that circle around blocks. Its *mode* -- which block first, same- or opposite-coloured targets --
-is one of ``MODES``; ``expert_episode(seed)`` uses ``MODES[seed % 4]`` so consecutive seeds are balanced.
+The scripted oracle (``make_expert``: dynamo.envs.experts.blockpush_expert) pushes each block from behind
+toward its target, approaching via waypoints that circle around blocks. Its *mode* -- which block first, same-
+or opposite-coloured targets -- is one of its ``MODES``; after a reset with seed s it plays ``MODES[s % 4]``, so
+consecutive seeds are balanced.
 Measured (``benchmarks/blockpush_env.py``): the oracle places both blocks on seeds 0-49 (13/13/12/12 per mode,
 84 steps on average, at most 102) and on seeds 1000-1199; a uniform random policy places none (0.0 of 2).
 """
@@ -43,13 +44,12 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from dynamo.envs.episode import demonstration, run_episode
 from dynamo.errors import DynamoError
 
 BLOCKS = ("red", "green")
 COLORS = {"red": (0.85, 0.15, 0.15, 1.0), "green": (0.15, 0.7, 0.2, 1.0)}
-MODES = (  # (first block, target pairing)
-    ("red", "same"), ("red", "opposite"), ("green", "same"), ("green", "opposite"),
-)
+TERMINAL_ACTION = "zero"      # a demonstration the env terminated (both placed) keeps its last frame, not moving
 
 BLOCK_SIZE = 0.038            # cube side (m)
 TARGET_SIZE = 0.08            # flat target square side (m)
@@ -202,7 +202,6 @@ class BlockPushEnv(gym.Env):
         sim.changeConstraint(self.weld, maxForce=2000)
         self._init_state = sim.saveState()
         # cameras
-        s = self.cfg.image_size
         self.views = [sim.computeViewMatrix(eye, at, [0, 0, 1]) for eye, at in CAMERAS]
         self.proj = sim.computeProjectionMatrixFOV(CAMERA_FOV, 1.0, 0.05, 4.0)
 
@@ -328,198 +327,34 @@ def make_env(image_size: int = 96, seed: int | None = None, **kw) -> BlockPushEn
     return BlockPushEnv(BlockPushConfig(image_size=image_size, **kw), seed=seed)
 
 
-# ---- scripted oracle ------------------------------------------------------------------------------
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v)
-    return v / n if n > 1e-9 else np.zeros_like(v)
+def make_expert(env, seed: int | None = None):
+    """The scripted oracle (dynamo.envs.experts.blockpush_expert.PushOracle); its mode follows the reset seed."""
+    from dynamo.envs.experts.blockpush_expert import PushOracle
 
-
-def _segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[float, float]:
-    """Distance from point c to segment ab, and the position (0..1) of the closest point along it."""
-    ab = b - a
-    t = float(np.clip(np.dot(c - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0))
-    return float(np.linalg.norm(a + t * ab - c)), t
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
-@dataclass
-class OracleConfig:
-    speed: float = 0.03           # m/step while travelling
-    push_speed: float = 0.02      # m/step while pushing (slows near the goal)
-    clearance: float = 0.06       # keep the pusher this far from block centres while travelling
-    contact: float = 0.036        # pusher-to-block-centre distance when pushing
-    pre_push: float = 0.075       # where the approach ends, behind the block
-    done_tol: float = 0.015       # a block is placed when this close to its target...
-    undone_tol: float = 0.035     # ...and needs pushing again if it drifts this far
-    via_clearance: float = 0.075  # a push path closer than this to the other block goes around it
-    via_offset: float = 0.095
-
-
-class PushOracle:
-    """Push each block from behind toward its target, in the order and pairing given by the mode.
-
-    Travel between pushes goes through waypoints on circles around the blocks (never through them); a push
-    whose straight path would hit the other block is split in two legs via a point beside that block.
-    """
-
-    def __init__(self, env: BlockPushEnv, cfg: OracleConfig | None = None, seed: int | None = None):
-        self.env = env.unwrapped if hasattr(env, "unwrapped") else env
-        self.cfg = cfg or OracleConfig()
-        self.rng = np.random.default_rng(seed)
-        self.reset()
-
-    def reset(self, mode: tuple[str, str] | None = None):
-        """Start an episode in ``mode``; by default ``mode_for_seed`` of the env's last reset seed (random
-        if the env was reset without one), so seeded rollouts are deterministic and balanced."""
-        if mode is None:
-            seed = getattr(self.env, "episode_seed", None)
-            mode = mode_for_seed(seed) if seed is not None else MODES[int(self.rng.integers(len(MODES)))]
-        self.mode = tuple(mode)
-        first, pairing = self.mode
-        if first not in BLOCKS or pairing not in ("same", "opposite"):
-            raise DynamoError(f"blockpush oracle: unknown mode {mode!r}; known: {MODES}")
-        order = [0, 1] if first == "red" else [1, 0]
-        self.plan = [(b, b if pairing == "same" else 1 - b) for b in order]   # (block, target) legs
-        self.placed = [False, False]
-        self.pushing = False
-        self.via: dict[int, np.ndarray | None] = {}
-
-    # geometry of the current situation
-    def _goal(self, b: int, bxy: np.ndarray, goal: np.ndarray, other: np.ndarray) -> np.ndarray:
-        """Where block b is pushed next: its target, or a via point beside the other block."""
-        c = self.cfg
-        if b not in self.via:
-            dist, t = _segment_distance(bxy, goal, other)
-            if dist < c.via_clearance and 0.0 < t < 1.0:
-                d = _unit(goal - bxy)
-                n = np.array([-d[1], d[0]])
-                side = np.sign(np.dot(bxy - other, n)) or (1.0 if other[0] > 0.4 else -1.0)
-                self.via[b] = other + side * c.via_offset * n
-            else:
-                self.via[b] = None
-        via = self.via[b]
-        if via is not None and np.linalg.norm(bxy - via) < 0.03:
-            self.via[b] = via = None
-        return goal if via is None else via
-
-    def _waypoint(self, e: np.ndarray, goal: np.ndarray, blocks: np.ndarray) -> np.ndarray:
-        """Next point on a collision-free path from e to goal: goal itself, or a step around a block."""
-        R = self.cfg.clearance
-        hits = []
-        for cxy in blocks:
-            dist, t = _segment_distance(e, goal, cxy)
-            if dist < R and np.linalg.norm(goal - cxy) > 0.9 * R:
-                hits.append((t, cxy))
-        if not hits:
-            return goal
-        cxy = min(hits, key=lambda h: h[0])[1]
-        v = e - cxy
-        r = np.linalg.norm(v)
-        if r < 0.95 * R:                                  # too close: step straight out first
-            return cxy + _unit(v) * 1.15 * R
-        th_e, th_g = math.atan2(v[1], v[0]), math.atan2(*(goal - cxy)[::-1])
-        dth = _wrap(th_g - th_e)
-        th = th_e + math.copysign(min(abs(dth), math.pi / 4), dth)
-        return cxy + 1.15 * R * np.array([math.cos(th), math.sin(th)])
-
-    def _toward(self, point: np.ndarray, speed: float) -> np.ndarray:
-        """Action moving the effector target toward point by at most speed."""
-        delta = point - self.env.effector_target
-        n = np.linalg.norm(delta)
-        return delta if n <= speed else delta / n * speed
-
-    def act(self, obs=None) -> np.ndarray:
-        env, c = self.env, self.cfg
-        e, blocks, targets = env.effector_xy(), env.block_poses()[:, :2], env.target_xy
-        for i, (b, t) in enumerate(self.plan):
-            dist = np.linalg.norm(blocks[b] - targets[t])
-            if self.placed[i] and dist > c.undone_tol:
-                self.placed[i] = False
-            elif not self.placed[i] and dist < c.done_tol:
-                self.placed[i], self.pushing = True, False
-        todo = [i for i in range(len(self.plan)) if not self.placed[i]]
-        if not todo:                                       # both placed: back off and wait
-            return np.zeros(2, np.float32)
-        b, t = self.plan[todo[0]]
-        bxy, other = blocks[b], blocks[1 - b]
-        goal = self._goal(b, bxy, targets[t], other)
-        d = _unit(goal - bxy)
-        rel = e - bxy
-        behind, lateral = -float(np.dot(rel, d)), abs(float(d[0] * rel[1] - d[1] * rel[0]))
-        if self.pushing and (lateral > 0.015 or not 0.015 < behind < 0.07):
-            self.pushing = False                           # lost the block: approach again
-        if not self.pushing:
-            pre = bxy - c.pre_push * d
-            if np.linalg.norm(e - pre) < 0.012 or (lateral < 0.006 and c.contact - 0.01 < behind < c.pre_push + 0.01):
-                self.pushing = True
-            else:
-                wp = self._waypoint(e, pre, np.stack([bxy, other]))
-                return self._toward(wp, c.speed).astype(np.float32)
-        speed = float(np.clip(0.5 * np.linalg.norm(goal - bxy), 0.005, c.push_speed))
-        return self._toward(bxy - c.contact * d + speed * d, c.speed).astype(np.float32)
-
-
-def make_expert(env, seed: int | None = None) -> PushOracle:
     return PushOracle(env, seed=seed)
 
 
 # ---- episodes and metrics -------------------------------------------------------------------------
-def mode_for_seed(seed: int) -> tuple[str, str]:
-    """Balanced modes over consecutive seeds: MODES[seed % 4]."""
-    return MODES[seed % len(MODES)]
-
-
-def rollout(env: BlockPushEnv, policy, seed: int, record: bool = True) -> dict:
-    """Run one episode; frames[t] is the observation action[t] was chosen from.
-
-    If the episode terminates (both blocks placed), the terminal observation is kept as a last frame with a
-    zero action, so the stored final state is the success state.
-    """
-    obs, info = env.reset(seed=seed)
-    frames, states, actions, infos = [], [], [], []
-    done = False
-    while not done:
-        a = np.asarray(policy(obs), dtype=np.float32).reshape(2)
-        if record:
-            frames.append(obs["pixels"])
-        states.append(obs["state"])
-        actions.append(a)
-        obs, _, terminated, truncated, info = env.step(a)
-        infos.append(info)
-        done = terminated or truncated
-    if terminated:
-        if record:
-            frames.append(obs["pixels"])
-        states.append(obs["state"])
-        actions.append(np.zeros(2, np.float32))
-    out = dict(state=np.stack(states), action=np.stack(actions), infos=infos, terminated=bool(terminated))
-    if record:
-        out["frames"] = np.stack(frames)
-    return out
-
-
 def expert_episode(seed: int, image_size: int = 96, env: BlockPushEnv | None = None) -> dict:
-    """One oracle demonstration: frames (T, 2, H, W, 3) uint8, state (T, 12), action (T, 2), success, mode, metrics."""
+    """One oracle demonstration through the one episode loop (dynamo.envs.episode): frames (T, 2, H, W, 3) uint8,
+    state (T, 12), action (T, 2), success, mode (``mode_for_seed(seed)``: the oracle reads it off the env's reset
+    seed), metrics. A terminated episode (both blocks placed) keeps its terminal observation with a zero action
+    (``TERMINAL_ACTION = "zero"``), so the stored final state is the success state. ``env``: reuse a built env."""
     own = env is None
     env = env or make_env(image_size=image_size)
     try:
         expert = make_expert(env)
-        expert.reset(mode=mode_for_seed(seed))
-        ep = rollout(env, expert.act, seed)
+        ep = run_episode(env, expert, seed, env.cfg.max_steps, terminal_action=TERMINAL_ACTION)
     finally:
         if own:
             env.close()
-    mode = "-".join(expert.mode)
-    metrics = {**episode_metrics(ep["infos"]), "steps": len(ep["infos"]), "seed": int(seed), "mode": mode}
-    return dict(frames=ep["frames"], state=ep["state"], action=ep["action"], success=metrics["success"],
-                mode=metrics["mode"], metrics=metrics)
+    demo = demonstration(ep, episode_metrics(ep["infos"]), seed)
+    demo["mode"] = demo["metrics"]["mode"] = "-".join(expert.mode)
+    return demo
 
 
 def episode_metrics(infos: list[dict]) -> dict:
-    """Per-episode numbers from the per-step infos: final and best blocks in target, success, length."""
+    """Per-episode numbers from the per-step infos: final and best blocks in target, success."""
     counts = [int(i["blocks_in_target"]) for i in infos] or [0]
     return {"blocks_in_target": counts[-1], "max_blocks_in_target": max(counts), "success": counts[-1] == 2}
 

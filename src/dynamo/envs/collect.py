@@ -1,5 +1,10 @@
 """Demonstrations from a scripted expert, for any env module with ``expert_episode(seed, image_size)``.
 
+Each env module's ``expert_episode`` runs its expert through the one episode loop
+(``dynamo.envs.episode.run_episode``, the loop evaluation uses too) and returns the stored arrays (frames,
+state, action: frame/state t is what action t was chosen from, plus the terminal frame its ``TERMINAL_ACTION``
+declares), ``success`` and ``metrics``. A candidate is kept when ``success`` is true.
+
 Seeds. Candidate episode ``i`` (i = 0, 1, 2, ...) of a collection with seed K runs the expert on env seed
 ``K * SEED_STRIDE + i``. Only successful episodes are kept: a failed candidate is dropped and the next
 seed is tried, so the dataset is "the first N successful candidates", a deterministic function of
@@ -10,14 +15,13 @@ seed is tried, so the dataset is "the first N successful candidates", a determin
 Parallel workers run candidates ahead in seed order; results are written in seed order, so the output
 is identical for any number of workers. The store is filled through ``EpisodeWriter`` (atomic: it lives
 in ``<out>.partial`` until complete). A killed collection is resumed by running the same command again:
-the partial store's attrs (env, image size, seed) must match, its whole episodes are kept, and
-``meta/episode_seeds`` tells where to continue.
+the partial store's attrs (env, image size, seed; compared by ``dynamo.data.store.attrs_differ``) must
+match, its whole episodes are kept, and ``meta/episode_seeds`` tells where to continue.
 """
 
 from __future__ import annotations
 
 import importlib
-import json
 import os
 from collections import deque
 from concurrent.futures.process import BrokenProcessPool
@@ -26,9 +30,10 @@ from typing import Callable
 
 import numpy as np
 
-from dynamo.errors import DynamoError
-from dynamo.data.store import COMMITTED, EpisodeStore, EpisodeWriter
+from dynamo.data.store import COMMITTED, EpisodeStore, attrs_differ
+from dynamo.data.writer import EpisodeWriter
 from dynamo.envs.base import env_module, get_spec
+from dynamo.errors import DynamoError
 from dynamo.utils import worker_pool
 
 SEED_STRIDE = 100_000
@@ -159,7 +164,7 @@ def _resumable(out: Path, attrs: dict) -> bool:
         return True
     try:
         root = _zarr_group(tmp)
-        ours = {k: v for k, v in root.attrs.items() if k != "views"} == json.loads(json.dumps(attrs))
+        ours = attrs_differ(root.attrs, attrs) is None
         ends = root["meta"]["episode_ends"]
         empty = int(ends.attrs.get(COMMITTED, len(ends))) == 0
     except Exception:  # not a readable zarr group: let EpisodeWriter report it
@@ -178,9 +183,8 @@ def _check_existing(out: Path, attrs: dict) -> None:
         old = EpisodeStore(out).attrs
     except DynamoError:
         raise DynamoError(f"{out}: exists and is not a dataset from `dynamo collect`; choose another --out") from None
-    old = {k: v for k, v in old.items() if k in attrs}
-    if old != attrs:
-        diff = ", ".join(f"{k}={old.get(k)!r}, not {attrs[k]!r}" for k in attrs if old.get(k) != attrs[k])
+    diff = attrs_differ(old, attrs, only_wanted=True)
+    if diff is not None:
         raise DynamoError(f"{out}: holds a different dataset ({diff}); choose another --out or remove it")
 
 

@@ -21,11 +21,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from dynamo.envs.episode import demonstration, run_episode
 from dynamo.errors import DynamoError
 
 try:
     import cv2
-    import pygame
+    import pygame  # noqa: F401  (gym-pusht draws with it: fail here, with the extra's name, if it is missing)
     from gym_pusht.envs.pusht import PushTEnv as _Sim
 except ImportError as e:  # pragma: no cover - exercised only without the extra
     raise ImportError(f"gym-pusht ({e})") from None
@@ -33,6 +34,7 @@ except ImportError as e:  # pragma: no cover - exercised only without the extra
 MAX_STEPS = 300
 SUCCESS_COVERAGE = 0.95  # gym-pusht's success_threshold: coverage strictly above it is a success
 ARENA = 512.0
+TERMINAL_ACTION = "hold"  # a demonstration the env terminated (success) keeps its last frame, with the last action
 
 
 class PushTEnv(gym.Env):
@@ -174,36 +176,13 @@ def aggregate_metrics(per_episode: list[dict]) -> dict:
 
 
 def expert_episode(seed: int, image_size: int = 96, max_steps: int = MAX_STEPS) -> dict:
-    """One scripted-expert demonstration.
+    """One scripted-expert demonstration, through the one episode loop (dynamo.envs.episode).
 
     Returns frames (T, 1, H, W, 3) uint8, state (T, 5) float32, action (T, 2) float32 where frame/state t
     is the observation action t was chosen from. A successful episode ends with the observation that
-    reached the goal, paired with a hold action (the last target again), so its final stored state is a
-    success; ``success`` and ``metrics`` come from the env's own coverage.
+    reached the goal, paired with a hold action (the last target again: ``TERMINAL_ACTION = "hold"``), so
+    its final stored state is a success; ``success`` and ``metrics`` come from the env's own coverage.
     """
     env = make_env(image_size=image_size, max_steps=max_steps)
-    expert = make_expert(env)
-    obs, info = env.reset(seed=int(seed))
-    expert.reset()
-    frames, states, actions, infos = [], [], [], []
-    done = False
-    while not done:
-        a = np.asarray(expert.act(obs), dtype=np.float32)
-        frames.append(obs["pixels"])
-        states.append(obs["state"])
-        actions.append(a)
-        obs, _, terminated, truncated, info = env.step(a)
-        infos.append(info)
-        done = terminated or truncated
-    metrics = episode_metrics(infos)
-    if metrics["success"]:
-        frames.append(obs["pixels"])
-        states.append(obs["state"])
-        actions.append(actions[-1])
-    return {
-        "frames": np.stack(frames),            # (T, 1, H, W, 3) uint8
-        "state": np.stack(states),             # (T, 5) float32
-        "action": np.stack(actions),           # (T, 2) float32
-        "success": metrics["success"],
-        "metrics": {**metrics, "steps": len(infos), "seed": int(seed)},
-    }
+    ep = run_episode(env, make_expert(env), seed, env.max_steps, terminal_action=TERMINAL_ACTION)
+    return demonstration(ep, episode_metrics(ep["infos"]), seed)

@@ -10,11 +10,17 @@ along the line of centres (so off-centre pushes move it sideways).
 
 State (float32, 8): agent x, y, block x, y, target x, y, cos and sin of the arm angle. Success: block within
 ``SUCCESS_RADIUS`` of the target.
+
+The scripted expert is ``dynamo.envs.experts.toy_expert.ToyExpert``; ``expert_episode`` runs it through the one
+episode loop (dynamo.envs.episode), keeping no terminal frame (``TERMINAL_ACTION = None``).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from dynamo.envs.episode import demonstration, run_episode
+from dynamo.envs.experts.toy_expert import ToyExpert
 
 try:
     import gymnasium as gym
@@ -28,6 +34,7 @@ R_BLOCK = 0.035          # contact radius; rendered as a square of side 2 * R_BL
 SUCCESS_RADIUS = 0.05
 MAX_STEPS = 80
 DISTRACTORS = ("momentum", "jumpy", "robot")
+TERMINAL_ACTION = None   # demonstrations keep no terminal frame: they end on the last observation acted on
 STATE_NAMES = ["agent_x", "agent_y", "block_x", "block_y", "target_x", "target_y", "arm_cos", "arm_sin"]
 
 _COL_BG1, _COL_BG2 = np.array([30, 30, 38.0]), np.array([44, 44, 56.0])
@@ -40,6 +47,7 @@ _COL_TARGET = np.array([40, 220, 80.0])
 class ToyPushEnv(gym.Env if gym is not None else object):
     metadata = {"render_modes": ["rgb_array"]}
     success_radius = SUCCESS_RADIUS
+    max_step, r_agent, r_block = MAX_STEP, R_AGENT, R_BLOCK   # the geometry the scripted expert reads off the env
 
     def __init__(self, image_size: int = 64, max_steps: int = MAX_STEPS, seed: int | None = None,
                  distractor: str = "momentum"):
@@ -65,6 +73,7 @@ class ToyPushEnv(gym.Env if gym is not None else object):
     def reset(self, seed: int | None = None, options=None):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+        self.episode_seed = None if seed is None else int(seed)   # the expert's noise is seeded from it
         r = self._rng
         self._sample_layout(r)
         self.arm_delta = r.uniform(-1.0, 1.0)                 # swing angle about arm_base, kept in [-1.2, 1.2]
@@ -172,42 +181,6 @@ class ToyPushEnv(gym.Env if gym is not None else object):
         return np.clip(img, 0, 255).astype(np.uint8)
 
 
-class ToyExpert:
-    """Scripted pusher: get behind the block (going around it), then push it through its centre to the target."""
-
-    def __init__(self, env: ToyPushEnv, seed: int = 0, noise: float = 0.004):
-        self.env, self.noise = env, noise
-        self.rng = np.random.default_rng(seed)
-
-    def reset(self):
-        pass
-
-    def act(self, obs=None) -> np.ndarray:
-        e = self.env
-        to_t = e.target - e.block
-        dist_t = np.linalg.norm(to_t)
-        u = to_t / max(dist_t, 1e-9)
-        behind = e.block - u * (R_AGENT + R_BLOCK + 0.02)
-        rel = e.agent - e.block
-        along = rel @ u                                   # < 0: the agent is behind the block
-        lateral = rel - along * u
-        aligned = along < -(R_AGENT + R_BLOCK) * 0.6 and np.linalg.norm(lateral) < 0.012
-        if aligned:
-            goal = e.block + u * min(dist_t, 0.06)         # push through the centre
-        elif along > -(R_AGENT + R_BLOCK) * 0.5 and np.linalg.norm(rel) < R_AGENT + R_BLOCK + 0.05:
-            # in front of or beside the block: go around it, sideways first
-            side = lateral / max(np.linalg.norm(lateral), 1e-9) if np.linalg.norm(lateral) > 1e-6 else np.array([-u[1], u[0]])
-            goal = e.block + side * (R_AGENT + R_BLOCK + 0.05) - u * 0.03
-        else:
-            goal = behind
-        a = goal - e.agent
-        n = np.linalg.norm(a)
-        if n > MAX_STEP:
-            a = a / n * MAX_STEP
-        a = a + self.rng.normal(0, self.noise, 2)
-        return np.clip(a, -MAX_STEP, MAX_STEP).astype(np.float32)
-
-
 # ---- env-module contract (dynamo.envs.base) -------------------------------------------------------------
 def make_env(image_size: int = 64, seed: int | None = None, **kw) -> ToyPushEnv:
     kw.pop("render", None)
@@ -224,27 +197,16 @@ def expert_episode(seed: int, image_size: int = 64, distractor: str = "momentum"
 
 
 def expert_rollout(env: ToyPushEnv, seed: int) -> dict:
-    """``expert_episode`` in a given (already built) toy env, e.g. a variant's subclass."""
-    obs, info = env.reset(seed=seed)
-    expert = ToyExpert(env, seed=seed + 1)
-    frames, states, actions, infos = [], [], [], [info]
-    for _ in range(env.max_steps):
-        a = expert.act(obs)
-        frames.append(obs["pixels"])
-        states.append(obs["state"])
-        actions.append(a)
-        obs, _, term, trunc, info = env.step(a)
-        infos.append(info)
-        if term or trunc:
-            break
-    m = dict(episode_metrics(infos), seed=int(seed))
-    return {"frames": np.stack(frames), "state": np.stack(states), "action": np.stack(actions),
-            "success": m["success"], "metrics": m}
+    """``expert_episode`` in a given (already built) toy env, e.g. a variant's subclass. The expert's noise is
+    seeded with ``seed + 1``; the episode runs through the one loop (dynamo.envs.episode)."""
+    ep = run_episode(env, ToyExpert(env, seed=seed + 1), seed, env.max_steps, terminal_action=TERMINAL_ACTION)
+    return demonstration(ep, episode_metrics(ep["infos"]), seed)
 
 
 def episode_metrics(infos: list[dict]) -> dict:
+    """Per-episode numbers from the per-step infos (one per env step, the reset's not among them)."""
     return {"final_distance": float(infos[-1]["distance"]), "success": bool(infos[-1]["success"]),
-            "steps": len(infos) - 1}
+            "steps": len(infos)}
 
 
 def aggregate_metrics(per_episode: list[dict]) -> dict:

@@ -30,7 +30,8 @@ from __future__ import annotations
 import numpy as np
 
 from dynamo.envs import toy
-from dynamo.envs.toy import STATE_NAMES, aggregate_metrics, episode_metrics, make_expert  # noqa: F401
+from dynamo.envs.toy import (  # noqa: F401
+    STATE_NAMES, TERMINAL_ACTION, aggregate_metrics, episode_metrics, make_expert)
 
 TARGET = (0.5, 0.2)          # fixed goal (world units, y down: near the top edge)
 PIVOT = (0.5, 1.05)          # fixed base of the arm (just below the bottom edge)

@@ -3,7 +3,8 @@
 from functools import partial
 
 from dynamo.envs import toy
-from dynamo.envs.toy import STATE_NAMES, aggregate_metrics, episode_metrics, make_expert  # noqa: F401
+from dynamo.envs.toy import (  # noqa: F401
+    STATE_NAMES, TERMINAL_ACTION, aggregate_metrics, episode_metrics, make_expert)
 
 DISTRACTOR = "robot"
 make_env = partial(toy.make_env, distractor=DISTRACTOR)

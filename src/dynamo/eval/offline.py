@@ -89,7 +89,8 @@ def split_store(data, out, held_out: list[int], overwrite: bool = False):
     ``out`` must not be ``data`` or lie inside it; an existing ``out`` is replaced (``overwrite``) only when an
     earlier split made it and holds nothing else (see :mod:`dynamo.outputs`).
     """
-    from dynamo.data.store import EpisodeStore, EpisodeWriter
+    from dynamo.data.store import EpisodeStore
+    from dynamo.data.writer import EpisodeWriter
     from dynamo.outputs import check_output, mark
 
     state = check_output(out, verb="eval-offline", inputs=[data], overwrite=overwrite, whole=True,

@@ -6,6 +6,9 @@ worker's env before the first episode (scripted oracles and random policies read
 policies must not). Each worker builds its own policy with ``policy_factory()``, which must be picklable
 when ``workers > 1`` (a top-level function, a class, or ``functools.partial`` of one).
 
+Episodes run through the one episode loop, ``dynamo.envs.episode.run_episode`` (the same loop that makes the
+demonstrations), without a terminal frame; a video shows the T + 1 observations, the last one included.
+
 Seeds: episode i of an evaluation with seed S runs env seed ``EVAL_SEED_BASE + S * SEED_STRIDE + i``
 (10**9 + ...), disjoint from the collector's training seeds ``K * SEED_STRIDE + i`` (see dynamo.envs.collect).
 Before each episode the env's action space is seeded with the episode seed (random policies use it).
@@ -26,11 +29,11 @@ from typing import Callable
 
 import numpy as np
 
-from dynamo.errors import DynamoError
-from dynamo.envs.collect import EVAL_SEED_BASE, SEED_STRIDE
-from dynamo.utils import worker_pool
 from dynamo.envs import base as envs
-from dynamo.utils import write_json
+from dynamo.envs.collect import EVAL_SEED_BASE, SEED_STRIDE
+from dynamo.envs.episode import run_episode
+from dynamo.errors import DynamoError
+from dynamo.utils import worker_pool, write_json
 
 
 def eval_seed(seed: int, i: int) -> int:
@@ -68,26 +71,6 @@ class ExpertPolicy:
         return self.expert.act(obs)
 
 
-# ---- one episode ---------------------------------------------------------------------------------
-def run_episode(env, policy, env_name: str, seed: int, max_steps: int, record: bool = False):
-    """Roll ``policy`` out from ``env.reset(seed)``; (metrics + seed + steps, frames (T+1, V, H, W, 3) or None)."""
-    obs, _ = env.reset(seed=int(seed))
-    env.action_space.seed(int(seed))
-    policy.reset()
-    frames = [obs["pixels"]] if record else None
-    infos = []
-    for _ in range(max_steps):
-        action = np.asarray(policy.act(obs), dtype=np.float32)
-        obs, _, terminated, truncated, info = env.step(action)
-        infos.append(info)
-        if record:
-            frames.append(obs["pixels"])
-        if terminated or truncated:
-            break
-    metrics = envs.episode_metrics(env_name, infos)
-    return {"seed": int(seed), "steps": len(infos), **metrics}, (np.stack(frames) if record else None)
-
-
 # ---- workers -------------------------------------------------------------------------------------
 _WORKER: dict = {}
 
@@ -104,14 +87,17 @@ def _init_worker(env_name: str, policy_factory: Callable, image_size: int, max_s
 
 
 def _run_indexed(job: tuple[int, int, bool]) -> dict:
+    """Episode ``i`` with env seed ``seed`` in this worker: its metrics (and its video when ``record``)."""
     i, seed, record = job
     w = _WORKER
     t0 = time.perf_counter()
-    ep, frames = run_episode(w["env"], w["policy"], w["env_name"], seed, w["max_steps"], record)
-    ep = {"index": i, **ep, "seconds": round(time.perf_counter() - t0, 3)}
-    if frames is not None:
+    run = run_episode(w["env"], w["policy"], seed, w["max_steps"], record=record)   # no terminal frame: evaluation
+    ep = {"index": i, "seed": int(seed), "steps": len(run["infos"]), **envs.episode_metrics(w["env_name"], run["infos"]),
+          "seconds": round(time.perf_counter() - t0, 3)}
+    if record:
         from dynamo.eval.video import write_video
 
+        frames = np.concatenate([run["frames"], run["final_obs"]["pixels"][None]])   # T + 1: ends on the last obs
         path = write_video(Path(w["video_dir"]) / f"episode_{i:03d}_seed{seed}.mp4", frames, fps=w["fps"])
         ep["video"] = str(path)
     return ep

@@ -70,7 +70,7 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
     """
     from tqdm import tqdm
 
-    from dynamo.data.store import EpisodeWriter
+    from dynamo.data.writer import EpisodeWriter
 
     size = parse_size(image_size)
     every = int(every)
