@@ -113,7 +113,7 @@ def _torchscript_row(pol, imgs, n):
     """Save the benchmark policy as a folder, export it, time the exported runner (float32 by construction)."""
     from safetensors.torch import save_file
 
-    from dynamo.policies.base import save_policy
+    from dynamo.policies.pretrained import save_policy
     from dynamo.policies.export import export_policy, load_exported
 
     with tempfile.TemporaryDirectory() as d:

@@ -24,7 +24,7 @@ import torch
 
 
 def build(name: str, embed_dim: int, action_dim: int, **kw):
-    from dynamo.policies.base import make_policy_config, make_policy
+    from dynamo.policies.factory import make_policy_config, make_policy
 
     cfg = make_policy_config(name, "pusht", obs_dim=embed_dim, action_dim=action_dim, **kw)
     pol = make_policy(name, cfg)

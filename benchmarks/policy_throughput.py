@@ -1,4 +1,4 @@
-"""Policy training throughput on cached features: steps/s of the one policy loop (dynamo.policies.base.fit) and
+"""Policy training throughput on cached features: steps/s of the one policy loop (dynamo.policies.train.fit) and
 where a step's time goes, measured in one run.
 
 Prints, for each feature size (ground-truth state, a ResNet18 embedding):
@@ -18,7 +18,8 @@ import time
 import numpy as np
 import torch
 
-from dynamo.policies.base import PolicyWindows, fit, make_policy_config, make_policy
+from dynamo.data.windows import PolicyWindows
+from dynamo.policies import fit, make_policy_config, make_policy
 
 
 def timed(fn, n):
@@ -53,7 +54,7 @@ def main():
         t_fit = (time.perf_counter() - t) / args.steps
         # the parts of one step, on the phase the loop trains first
         ph = pol.phases(args.steps)[0]
-        opt = torch.optim.AdamW(ph.params, lr=1e-4)           # the loop's optimiser (dynamo.policies.base.fit)
+        opt = torch.optim.AdamW(ph.params, lr=1e-4)           # the loop's optimiser (dynamo.policies.train.fit)
         gen = torch.Generator().manual_seed(0)
         idx = torch.randint(len(win), (min(cfg.batch_size, len(win)),), generator=gen)
         batch = pol.normalize_batch(win.batch(idx), train=True)

@@ -73,6 +73,23 @@ def test_torchscript_export_acts_like_python(tmp_path, toy_store, encoder_run, f
     assert np.allclose(chunk[: meta["action_horizon"]].numpy(), want[: meta["action_horizon"]], atol=1e-5)
 
 
+def test_state_policy_with_proprio_exports_like_python(tmp_path, toy_store):
+    """--encoder state with proprio_dims: the exported module takes the state alone and appends its first k dims
+    itself, as the embedding cache and the deployed policy do (dynamo.data.features.feature_row)."""
+    from dynamo.policies.export import check_export, export_policy, load_exported
+
+    pol = _train(toy_store, "state", tmp_path / "mlp", "mlp", hidden_dim=32, depth=2, steps=30, proprio_dims=2)
+    out = tmp_path / "mlp.pt"
+    meta = export_policy(pol, "torchscript", out)
+    assert meta["inputs"] == ["state"] and meta["obs_dim"] == toy_store.array("state").shape[1] + 2
+    ep = toy_store.episode(1)
+    want = _python_actions(pol, ep, 10)
+    run = load_exported(out)
+    got = np.stack([run.act(state=ep["state"][t]) for t in range(10)])
+    assert np.allclose(got, want, atol=1e-6), np.abs(got - want).max()
+    assert check_export(pol, out) < 1e-6
+
+
 def test_onnx_export_acts_like_python(tmp_path, toy_store, encoder_run, fp32):
     pytest.importorskip("onnxscript")
     pytest.importorskip("onnxruntime")

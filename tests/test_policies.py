@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from dynamo.policies.base import PolicyWindows, fit, load_model, make_policy_config, make_policy, save_policy
+from dynamo.data.windows import PolicyWindows
+from dynamo.policies import fit, load_model, make_policy_config, make_policy, save_policy
 
 # tiny models: every fit here is a few hundred CPU steps
 TINY = {

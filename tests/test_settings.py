@@ -9,7 +9,7 @@ import pytest
 from dynamo import DynamoError
 from dynamo.cli import main
 from dynamo.config import PretrainConfig, make_config
-from dynamo.policies.base import make_policy_config as policy_config
+from dynamo.policies import make_policy_config as policy_config
 from dynamo.settings import check_value, in_range
 
 

@@ -14,6 +14,10 @@ used uncached; either way one line says so. Encoding is batched, without gradien
 ``dynamo.utils.bf16_supported`` says the device is fast at it (results are stored as float32).
 
 ``--encoder state`` is not an encoder: :func:`store_features` then returns the dataset's ground-truth state.
+
+A policy's input at one step is :func:`feature_row`: the embedding (or that state) followed by the first
+``proprio_dims`` state dims. The cache here, the deployed policy and the exported TorchScript / ONNX module all
+build it with that one function.
 """
 
 from __future__ import annotations
@@ -51,6 +55,17 @@ def embed_frames(encoder, frames: np.ndarray | torch.Tensor, device: str = "cpu"
     with autocast(device):
         z = encoder(x)
     return z.float().reshape(B, V * z.shape[-1]).cpu().numpy()
+
+
+def feature_row(embedding: torch.Tensor | None, state: torch.Tensor | None, proprio_dims: int) -> torch.Tensor:
+    """The policy features of each step (..., D) float32: ``embedding`` (..., V*E), or the ``state`` itself when
+    ``embedding`` is None (``--encoder state``), then the first ``proprio_dims`` dims of ``state`` (proprioception).
+
+    Plain torch ops on tensors, so the exported module traces the very function the cache and deployment run."""
+    parts = [state.float() if embedding is None else embedding.float()]
+    if proprio_dims:
+        parts.append(state.float()[..., :proprio_dims])
+    return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
 
 
 def cache_key(store, encoder) -> str:
@@ -116,9 +131,8 @@ def _save(z: np.ndarray, name: str, dirs: list[Path], info: dict) -> Path | None
 def embed_store(store, encoder, batch_size: int = 64, device: str = "cpu", use_cache: bool = True,
                 progress: bool = False) -> np.ndarray:
     """(N, V*E) embeddings of every step of ``store``, from the cache when the key matches."""
-    from tqdm.auto import tqdm
-
     from dynamo.data.store import first_bad_row
+    from dynamo.utils import progress_bar
 
     name = f"{cache_key(store, encoder)}.npy" if use_cache else None
     dirs = [cache_dir(store), fallback_cache_dir(store)]
@@ -132,8 +146,10 @@ def embed_store(store, encoder, batch_size: int = 64, device: str = "cpu", use_c
                 pass  # a corrupt cache file: recompute it
     encoder = encoder.to(device).eval()
     out = []
-    for s in tqdm(range(0, store.n_steps, batch_size), desc="encode", disable=not progress, leave=False):
-        out.append(embed_frames(encoder, store.frames(s, min(s + batch_size, store.n_steps)), device))
+    with progress_bar(-(-store.n_steps // batch_size), "encode", enabled=progress, leave=False) as bar:
+        for s in range(0, store.n_steps, batch_size):
+            out.append(embed_frames(encoder, store.frames(s, min(s + batch_size, store.n_steps)), device))
+            bar.update()
     z = np.concatenate(out, 0).astype(np.float32)
     bad = first_bad_row(z)
     if bad is not None:
@@ -155,24 +171,24 @@ def store_features(store, encoder_spec: str, proprio_dims: int = 0, device: str 
     ``encoder_spec == "state"`` gives the ground-truth state; otherwise the cached embeddings of the encoder loaded
     from the spec. ``proprio_dims`` > 0 appends the first k state dims (proprioception) to the features.
     """
+    emb = None
     if encoder_spec == STATE:
         if not store.has_state:
             raise DynamoError(f"{store.path}: --encoder state needs data/state in the dataset")
-        feats = store.array("state")
-        info = {"encoder": STATE, "embed_dim": int(feats.shape[1]), "weights_hash": STATE}
+        info = {"encoder": STATE, "embed_dim": int(store.data["state"].shape[1]), "weights_hash": STATE}
     else:
         from dynamo.encoders import load_encoder
 
         enc = load_encoder(encoder_spec, device=device)
-        feats = embed_store(store, enc, batch_size=batch_size, device=device, progress=progress)
+        emb = torch.from_numpy(embed_store(store, enc, batch_size=batch_size, device=device, progress=progress))
         spec = encoder_spec
         if Path(spec).is_dir():
             spec = str(Path(spec).resolve())
         info = {"encoder": spec, "embed_dim": int(enc.embed_dim) if hasattr(enc, "embed_dim") else None,
                 "weights_hash": enc.weights_hash}
-    if proprio_dims:
-        if not store.has_state:
-            raise DynamoError(f"{store.path}: proprioception needs data/state in the dataset")
-        feats = np.concatenate([feats, store.array("state")[:, :proprio_dims]], 1)
+    if proprio_dims and not store.has_state:
+        raise DynamoError(f"{store.path}: proprioception needs data/state in the dataset")
+    state = torch.from_numpy(store.array("state")) if emb is None or proprio_dims else None
+    feats = feature_row(emb, state, proprio_dims).numpy().astype(np.float32)      # a copy: never the store's array
     info.update({"image_size": list(store.image_shape), "n_views": store.n_views, "proprio_dims": int(proprio_dims)})
-    return feats.astype(np.float32), info
+    return feats, info

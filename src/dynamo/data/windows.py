@@ -15,6 +15,9 @@ Device frames: when the store's frames fit in ``device_frames`` bytes on ``devic
 the free GPU memory), they are copied there once as a uint8 tensor and every batch is gathered there by torch
 indexing, so the loader costs the GPU a few gather kernels and never a host copy of pixels. Elsewhere (the CPU by
 default) batches are gathered by numpy from RAM or read lazily from the store. Both paths give identical batches.
+
+Policy windows (:class:`PolicyWindows`) are the same idea for policy training on per-step features: a window of
+h features and the action chunks that follow them, inside one episode, gathered from in-memory tensors.
 """
 
 from __future__ import annotations
@@ -170,3 +173,52 @@ class WindowBatches:
         if self.device.type == "cuda":
             return t.pin_memory().to(self.device, non_blocking=True)
         return t.to(self.device)
+
+
+class PolicyWindows:
+    """A policy's training windows over per-step features (N, D) and actions (N, da), one per step.
+
+    The window ending at step t: ``obs`` the features of steps t-h+1..t (h = ``obs_horizon``), ``action`` for each
+    of those steps the chunk of the next p = ``pred_horizon`` actions, ``goal`` the feature of the episode's last
+    step. Windows never cross an episode boundary: indices before the episode's first step repeat its first step,
+    and indices past its last step repeat its last action (Diffusion Policy's padding). Everything is held in memory
+    as torch tensors, so ``batch(idx)`` is three gathers.
+    """
+
+    def __init__(self, feats: np.ndarray, actions: np.ndarray, episode_ends: np.ndarray, obs_horizon: int,
+                 pred_horizon: int):
+        feats = np.asarray(feats, dtype=np.float32)
+        actions = np.asarray(actions, dtype=np.float32)
+        ends = np.asarray(episode_ends, dtype=np.int64)
+        n = int(ends[-1]) if len(ends) else 0
+        if n == 0 or len(feats) < n or len(actions) < n:
+            raise DynamoError(f"policy data: need features and actions for {n} steps, got {len(feats)} and {len(actions)}")
+        for what, arr in (("actions", actions[:n]), ("features", feats[:n])):
+            bad = ~np.isfinite(arr).all(axis=1)
+            if bad.any():
+                raise DynamoError(f"policy data: the {what} of {int(bad.sum())} step(s) hold NaN or inf (the first at step "
+                                  f"{int(np.argmax(bad))}); a policy trained on them would predict NaN")
+        self.feats = torch.from_numpy(feats[:n].copy())          # (N, D)
+        self.actions = torch.from_numpy(actions[:n].copy())      # (N, da)
+        self.episode_ends = ends
+        starts = np.concatenate([[0], ends[:-1]])
+        ep = np.repeat(np.arange(len(ends)), ends - starts)      # (N,) episode of each step
+        lo, hi = starts[ep], ends[ep] - 1                         # first / last step of that episode
+        t = np.arange(n)
+        h, p = obs_horizon, pred_horizon
+        s = np.clip(t[:, None] + np.arange(-h + 1, 1)[None], lo[:, None], None)             # (N, h) obs steps
+        a = np.minimum(s[:, :, None] + np.arange(p)[None, None], hi[:, None, None])          # (N, h, p) action steps
+        self.obs_idx = torch.from_numpy(s)
+        self.act_idx = torch.from_numpy(a)
+        self.goal_idx = torch.from_numpy(hi)
+        self.step_idx = torch.from_numpy(t)
+
+    def __len__(self) -> int:
+        return len(self.obs_idx)
+
+    def batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        return {
+            "obs": self.feats[self.obs_idx[idx]],          # (B, h, D)
+            "action": self.actions[self.act_idx[idx]],     # (B, h, p, da)
+            "goal": self.feats[self.goal_idx[idx]],        # (B, D)
+        }

@@ -6,11 +6,14 @@ or, in a robot loop, the camera images themselves: a (V, H, W, 3) / (H, W, 3) ui
 ``{camera name: (H, W, 3) image}`` put in the training store's camera order (``cameras`` in policy.json), with the
 proprioception as ``act(images, state=...)`` when the policy uses it:
 
-1. the observation becomes a feature: the frozen encoder on each view, concatenated (or the state itself for a
-   policy trained with ``--encoder state``), plus the first ``proprio_dims`` state dims when the policy uses them;
+1. the observation becomes a feature (``dynamo.data.features.feature_row``, as the embedding cache builds it): the
+   frozen encoder on each view, concatenated (or the state itself for a policy trained with ``--encoder state``),
+   plus the first ``proprio_dims`` state dims when the policy uses them;
 2. it is appended to the history of the last ``obs_horizon`` features (the first one is repeated at episode start);
 3. when the action queue is empty the head predicts a chunk of ``pred_horizon`` actions from the history and its
    first ``action_horizon`` actions are queued; the call returns the front of the queue.
+
+Steps 2-3 are :class:`ActionQueue`, which the runner of an exported file (:mod:`dynamo.policies.export`) shares.
 
 Pixels of another size than the policy was trained on are resized to ``image_size`` exactly as the importers resize
 (``dynamo.data.images.resize_frame``: PIL bilinear, antialiased), so deployment images match training.
@@ -20,13 +23,14 @@ from __future__ import annotations
 
 from collections import deque
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
 
+from dynamo.data.features import STATE, embed_frames, feature_row
 from dynamo.errors import DynamoError
-from dynamo.policies.base import load_model
-from dynamo.data.features import STATE, embed_frames
+from dynamo.policies.pretrained import load_model
 
 
 def camera_views(obs, n_views: int, image_size=None, cameras: list[str] | None = None) -> np.ndarray:
@@ -67,7 +71,35 @@ def camera_views(obs, n_views: int, image_size=None, cameras: list[str] | None =
     return np.stack(out)
 
 
-class DeployedPolicy:
+class ActionQueue:
+    """The observation history and the action queue of one episode (module doc, steps 2-3).
+
+    ``obs_horizon`` and ``action_horizon`` are plain attributes a caller may change (eval-offline re-plans every step
+    with ``action_horizon = 1``); ``reset()`` starts a new episode."""
+
+    obs_horizon: int = 1
+    action_horizon: int = 1
+
+    def reset(self) -> None:
+        self._hist: deque = deque(maxlen=self.obs_horizon)
+        self._queue: deque = deque()
+
+    def next_action(self, obs, predict: Callable[[list], np.ndarray]) -> np.ndarray:
+        """Append ``obs`` to the history; when the queue is empty, queue the first ``action_horizon`` actions of
+        ``predict(history)`` (a (p, da) chunk from the list of the last ``obs_horizon`` observations). Returns the
+        front of the queue as (da,) float32."""
+        if not self._hist:
+            self._hist.extend([obs] * self.obs_horizon)
+        else:
+            self._hist.append(obs)
+        if not self._queue:
+            self._queue.extend(predict(list(self._hist))[: self.action_horizon])
+        return np.asarray(self._queue.popleft(), dtype=np.float32)
+
+
+class DeployedPolicy(ActionQueue):
+    """A trained policy folder ready for a control loop: ``act(obs)`` -> one action (see the module doc)."""
+
     def __init__(self, model, meta: dict, encoder=None, device: str = "cpu"):
         self.model = model.to(device).eval()
         self.meta = meta
@@ -89,10 +121,6 @@ class DeployedPolicy:
     def name(self) -> str:
         return self.model.name
 
-    def reset(self) -> None:
-        self._hist: deque = deque(maxlen=self.obs_horizon)
-        self._queue: deque = deque()
-
     def views(self, obs) -> np.ndarray:
         """Camera images in any accepted form (see module doc) -> (V, H, W, 3) uint8 at the training size."""
         return camera_views(obs, self.n_views, self.image_hw, self.cameras)
@@ -104,14 +132,14 @@ class DeployedPolicy:
         if self.encoder is None:
             if state is None:
                 raise DynamoError("policy trained on --encoder state: the observation needs a 'state' entry")
-            f = np.asarray(state, np.float32).reshape(-1)
+            emb = None
         else:
-            f = embed_frames(self.encoder, self.views(obs)[None], self.device)[0]
-        if self.proprio_dims:
-            if state is None:
-                raise DynamoError(f"policy uses the first {self.proprio_dims} state dims: pass act(images, state=...)")
-            f = np.concatenate([f, np.asarray(state, np.float32).reshape(-1)[: self.proprio_dims]])
-        return f.astype(np.float32)
+            emb = torch.from_numpy(embed_frames(self.encoder, self.views(obs)[None], self.device)[0])
+        if self.proprio_dims and state is None:
+            raise DynamoError(f"policy uses the first {self.proprio_dims} state dims: pass act(images, state=...)")
+        used = state is not None and (emb is None or self.proprio_dims)
+        s = torch.from_numpy(np.ascontiguousarray(state, np.float32).reshape(-1)) if used else None
+        return feature_row(emb, s, self.proprio_dims).numpy().copy()          # a copy: never the caller's state
 
     def set_goal(self, goal_obs: dict | None) -> None:
         """Goal-conditioned policies: the observation of the goal (e.g. a demo's last frame)."""
@@ -119,17 +147,12 @@ class DeployedPolicy:
 
     @torch.no_grad()
     def act(self, obs, state=None) -> np.ndarray:
-        f = torch.as_tensor(self.featurize(obs, state))
-        if not self._hist:
-            self._hist.extend([f] * self.obs_horizon)
-        else:
-            self._hist.append(f)
-        if not self._queue:
-            hist = torch.stack(list(self._hist))[None].to(self.device)          # (1, h, D)
-            goal = self.goal.to(self.device) if self.goal is not None else None
-            chunk = self.model.act_chunk(hist, goal)[0].cpu().numpy()          # (p, da)
-            self._queue.extend(chunk[: self.action_horizon])
-        return np.asarray(self._queue.popleft(), dtype=np.float32)
+        return self.next_action(torch.as_tensor(self.featurize(obs, state)), self._predict)
+
+    def _predict(self, hist: list[torch.Tensor]) -> np.ndarray:
+        x = torch.stack(hist)[None].to(self.device)                            # (1, h, D)
+        goal = self.goal.to(self.device) if self.goal is not None else None
+        return self.model.act_chunk(x, goal)[0].cpu().numpy()                 # (p, da)
 
 
 def load_policy(path, device: str = "cpu") -> DeployedPolicy:

@@ -11,9 +11,12 @@ proprioception (``proprio_dims`` > 0). A policy trained with ``--encoder state``
     f_i = concat_v encoder(images[i, v])  [ ++ state[i, :proprio_dims] ]        (h, D)
     chunk = unnormalize_a( head( normalize_f(f) ) )                            (p, da)
 
+(for ``--encoder state``: f_i = state[i] [ ++ state[i, :proprio_dims] ]); the features are
+``dynamo.data.features.feature_row``, the function the embedding cache and the deployed policy use, traced.
 The caller keeps the history (repeat the first observation at episode start) and executes the first
 ``action_horizon`` actions of each chunk, as :class:`dynamo.policies.deploy.DeployedPolicy` does;
-:func:`load_exported` gives exactly that loop (``reset()`` / ``act(images, state=None)``) around an exported file.
+:func:`load_exported` gives exactly that loop (``reset()`` / ``act(images, state=None)``, the same
+:class:`~dynamo.policies.deploy.ActionQueue`) around an exported file.
 TorchScript files also carry ``encode(images (n, V, H, W, 3)[, state (n, ds)]) -> (n, D)`` and
 ``predict(feats (h, D)) -> (p, da)`` so a loop can encode each frame once.
 
@@ -30,14 +33,16 @@ from __future__ import annotations
 import contextlib
 import json
 import warnings
-from collections import deque
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn as nn
 
+from dynamo.data.features import feature_row
 from dynamo.errors import DynamoError
+from dynamo.policies.deploy import ActionQueue, camera_views, load_policy
+from dynamo.utils import atomic_path, write_json
 
 FORMATS = ("torchscript", "onnx")
 EXPORTABLE = ("knn", "mlp")
@@ -53,16 +58,14 @@ class _Core(nn.Module):
         self.head = head
         self.proprio_dims = int(proprio_dims)
 
-    def encode(self, images: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
-        """images (n, V, H, W, 3) uint8 [, state (n, ds)] -> features (n, D)."""
-        parts = []
+    def encode(self, images: torch.Tensor | None, state: torch.Tensor | None = None) -> torch.Tensor:
+        """images (n, V, H, W, 3) uint8 (None for ``--encoder state``) [, state (n, ds)] -> features (n, D)."""
+        emb = None
         if self.encoder is not None:
-            n, V = images.shape[0], images.shape[1]
+            n = images.shape[0]
             x = images.permute(0, 1, 4, 2, 3).flatten(0, 1)                    # (n V, 3, H, W)
-            parts.append(self.encoder(x).float().reshape(n, -1))                # (n, V E)
-        if state is not None:
-            parts.append(state.float()[:, : self.proprio_dims] if self.encoder is not None else state.float())
-        return torch.cat(parts, 1) if len(parts) > 1 else parts[0]
+            emb = self.encoder(x).float().reshape(n, -1)                        # (n, V E)
+        return feature_row(emb, state, self.proprio_dims)
 
     def predict(self, feats: torch.Tensor) -> torch.Tensor:
         """raw features (h, D) -> raw action chunk (p, da)."""
@@ -82,13 +85,11 @@ class ImageProprioPolicy(_Core):
 
 class StatePolicy(_Core):
     def forward(self, state):
-        return self.predict(state.float())
+        return self.predict(self.encode(None, state))
 
 
 def build_module(policy_dir) -> tuple[nn.Module, dict, tuple, list[str]]:
     """(module, metadata, example inputs, input names) for a policy folder."""
-    from dynamo.policies.deploy import load_policy
-
     dep = load_policy(policy_dir, device="cpu")
     c = dep.model.config
     if dep.name not in EXPORTABLE:
@@ -102,8 +103,8 @@ def build_module(policy_dir) -> tuple[nn.Module, dict, tuple, list[str]]:
     hw = tuple(dep.image_hw or (0, 0))
     V = dep.n_views
     if enc is None:
-        ds = c.obs_dim
-        mod, inputs = StatePolicy(None, head, 0), ["state"]
+        ds = c.obs_dim - k                                   # the state; its first k dims are appended again
+        mod, inputs = StatePolicy(None, head, k), ["state"]
         example = (torch.zeros(h, ds),)
     else:
         images = torch.zeros(h, V, hw[0], hw[1], 3, dtype=torch.uint8)
@@ -127,8 +128,6 @@ def build_module(policy_dir) -> tuple[nn.Module, dict, tuple, list[str]]:
 
 def export_policy(policy_dir, fmt: str, out) -> dict:
     """Write ``out`` (and ``out``.json) for the policy in ``policy_dir``; returns the metadata written."""
-    from dynamo.utils import atomic_path, write_json
-
     if fmt not in FORMATS:
         raise DynamoError(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
     mod, meta, example, inputs = build_module(policy_dir)
@@ -136,7 +135,8 @@ def export_policy(policy_dir, fmt: str, out) -> dict:
     out = Path(out)
     with torch.no_grad(), _quiet():
         if fmt == "torchscript":
-            methods = {"forward": example, "predict": (mod.encode(*example) if inputs != ["state"] else example[0],)}
+            feats = mod.encode(None, *example) if inputs == ["state"] else mod.encode(*example)
+            methods = {"forward": example, "predict": (feats,)}
             if inputs != ["state"]:
                 methods["encode"] = example
             traced = torch.jit.trace_module(mod, methods, check_trace=False)
@@ -184,7 +184,7 @@ def read_meta(path) -> dict:
     return json.loads(extra[META_FILE])
 
 
-class ExportedRunner:
+class ExportedRunner(ActionQueue):
     """``reset()`` / ``act(images, state=None)`` around an exported file: history + action queue, like DeployedPolicy."""
 
     def __init__(self, path):
@@ -206,13 +206,7 @@ class ExportedRunner:
                 self.module = torch.jit.load(str(path), map_location="cpu").eval()
         self.reset()
 
-    def reset(self) -> None:
-        self._hist: deque = deque(maxlen=self.obs_horizon)
-        self._queue: deque = deque()
-
     def _observation(self, images, state) -> tuple:
-        from dynamo.policies.deploy import camera_views
-
         m = self.meta
         if isinstance(images, dict) and state is None:
             state = images.get("state")
@@ -240,22 +234,16 @@ class ExportedRunner:
         """One observation -> one action (da,): TorchScript encodes each frame once and keeps features; ONNX (one
         graph) keeps the raw observations and encodes the history at each query."""
         o = self._observation(images, state)
-        fast = self.format == "torchscript" and "images" in self.inputs
-        if fast:
+        if self.format == "torchscript" and "images" in self.inputs:
             with torch.no_grad():
                 o = self.module.encode(*[torch.from_numpy(np.ascontiguousarray(x))[None] for x in o])[0]   # (D,)
-        if not self._hist:
-            self._hist.extend([o] * self.obs_horizon)
-        else:
-            self._hist.append(o)
-        if not self._queue:
-            if fast:
-                with torch.no_grad():
-                    chunk = self.module.predict(torch.stack(list(self._hist))).numpy()
-            else:
-                chunk = self.chunk(list(self._hist))
-            self._queue.extend(chunk[: self.action_horizon])
-        return np.asarray(self._queue.popleft(), dtype=np.float32)
+            return self.next_action(o, self._predict)
+        return self.next_action(o, self.chunk)
+
+    @torch.no_grad()
+    def _predict(self, feats: list[torch.Tensor]) -> np.ndarray:
+        """The chunk (p, da) for a history of h features (TorchScript's ``predict``)."""
+        return self.module.predict(torch.stack(feats)).numpy()
 
 
 def load_exported(path) -> ExportedRunner:
@@ -265,31 +253,26 @@ def load_exported(path) -> ExportedRunner:
 @torch.no_grad()
 def check_export(policy_dir, path, n: int = 16, seed: int = 0) -> float:
     """Largest |exported - Python| action-chunk difference over ``n`` random observation histories (float32 both)."""
-    from dynamo.policies.deploy import load_policy
-
     dep = load_policy(policy_dir, device="cpu")
     run = load_exported(path)
     m, rng = run.meta, np.random.default_rng(seed)
+    k = int(m["proprio_dims"])
+    images = "images" in run.inputs
     worst = 0.0
     for _ in range(n):
         hist = []
         for _ in range(run.obs_horizon):
             o = []
-            if "images" in run.inputs:
+            if images:
                 o.append(rng.integers(0, 256, (m["n_views"], *m["image_size"], 3), dtype=np.uint8))
             if "state" in run.inputs:
-                o.append(rng.normal(size=(m["proprio_dims"] if "images" in run.inputs else m["obs_dim"],)).astype(np.float32))
+                o.append(rng.normal(size=(k if images else m["obs_dim"] - k,)).astype(np.float32))
             hist.append(tuple(o))
         got = run.chunk(hist)
         feats = []
         for o in hist:                                          # the Python modules, in float32 (no autocast)
-            f = []
-            if dep.encoder is not None:
-                x = torch.from_numpy(o[0]).permute(0, 3, 1, 2)
-                f.append(dep.encoder.float()(x).reshape(-1))
-            if "state" in run.inputs:
-                f.append(torch.from_numpy(o[-1]))
-            feats.append(torch.cat(f))
+            emb = dep.encoder.float()(torch.from_numpy(o[0]).permute(0, 3, 1, 2)).reshape(-1) if images else None
+            feats.append(feature_row(emb, torch.from_numpy(o[-1]) if "state" in run.inputs else None, k))
         ref = dep.model.act_chunk(torch.stack(feats)[None])[0].numpy()
         worst = max(worst, float(np.abs(got - ref).max()))
     return worst

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import torch
 
-from dynamo.policies.base import Policy, PolicyWindows
+from dynamo.data.windows import PolicyWindows
+from dynamo.policies.base import Policy
 from dynamo.policies.knn.configuration import KNNConfig
 
 

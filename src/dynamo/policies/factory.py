@@ -1,0 +1,48 @@
+"""The policy registry: a name (``--policy``) -> its Policy class, its config with a preset and overrides applied.
+
+Each entry names a module and a class, imported on first use, so `import dynamo.policies` does not pull in
+diffusers or vector_quantize_pytorch. A policy's presets (Tables 11-13 and the CPU rows) are the ``PRESETS`` dict
+of the module that defines its config class (``<policy>/configuration.py``).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from dynamo.errors import DynamoError
+from dynamo.policies.base import Policy, PolicyConfig, config_from_dict
+
+# policy name -> (module, class)
+POLICIES = {
+    "vqbet": ("dynamo.policies.vqbet.modeling", "VQBeTPolicy"),
+    "diffusion": ("dynamo.policies.diffusion.modeling", "DiffusionPolicy"),
+    "mlp": ("dynamo.policies.mlp.modeling", "MLPPolicy"),
+    "knn": ("dynamo.policies.knn.modeling", "KNNPolicy"),
+}
+
+
+def policy_class(name: str) -> type[Policy]:
+    if name not in POLICIES:
+        raise DynamoError(f"unknown policy {name!r}; known: {', '.join(POLICIES)}")
+    mod, cls = POLICIES[name]
+    return getattr(importlib.import_module(mod), cls)
+
+
+def make_policy(name: str, config: PolicyConfig) -> Policy:
+    return policy_class(name)(config)
+
+
+def make_policy_config(name: str, env: str | None = None, strict: bool = False, **overrides) -> PolicyConfig:
+    """The policy's config with the env's preset (Tables 11-13) and then ``overrides`` applied.
+
+    An env without a preset gets the defaults, unless ``strict`` (a preset asked for by name)."""
+    cls = policy_class(name).config_class
+    mod = importlib.import_module(cls.__module__)
+    presets = getattr(mod, "PRESETS", {})
+    d = {}
+    if env is not None:
+        if strict and env not in presets:
+            raise DynamoError(f"{name}: no preset {env!r}; known: {', '.join(presets) or '(none)'}")
+        d.update(presets.get(env, {}))
+    d.update({k: v for k, v in overrides.items() if v is not None})
+    return config_from_dict(cls, d, f"{name} setting")
