@@ -17,7 +17,7 @@ import torch
 
 from dynamo import DynamoError
 from dynamo.experiments import tables as R
-from dynamo.cli.reproduce import reproduce
+from dynamo.experiments.reproduce import reproduce
 
 torch.set_num_threads(1)
 
@@ -155,7 +155,7 @@ def test_budget_overrides_and_tables():
 
 
 def test_time_left_scales_with_stage_size(tmp_path):
-    from dynamo.cli.reproduce import Runner, Stage
+    from dynamo.experiments.stages import Runner, Stage
 
     (tmp_path / "stages.jsonl").write_text(json.dumps(
         {"kind": "pretrain", "group": "dynamo", "units": 100, "seconds": 10.0, "status": "ran"}) + "\n")
@@ -227,3 +227,25 @@ def test_shared_pretraining_pretrains_once_and_says_so(tmp_path):
     assert len(state["values"]) == 2 and state["probe_r2"] == [] and state["status"] == "ok"
     assert json.loads(next((out / "policies" / "toy32px-6ep").glob("state-*/policy.json")).read_text())["encoder"] == "state"
     assert "Pretraining shared" in (out / "table.md").read_text()
+
+
+def test_a_failed_stage_marks_its_dependants_and_the_run_goes_on(tmp_path):
+    from dynamo.experiments.stages import Runner, Stage
+
+    def boom():
+        raise ValueError("no such thing\nsecond line")
+
+    def write(path):
+        return lambda: path.write_text("{}")
+
+    lines = []
+    r = Runner(tmp_path, say=lines.append)
+    bad = r.add(Stage("pretrain", "bad", tmp_path / "a", boom))
+    after = r.add(Stage("probe", "after bad", tmp_path / "b", write(tmp_path / "b"), deps=[bad]))
+    other = r.add(Stage("probe", "other", tmp_path / "c", write(tmp_path / "c")))
+    r.run()
+    assert bad.error == "failed: ValueError: no such thing" and after.error == bad.error and not after.finished()
+    assert other.ran and other.finished() and r.counts == {"ran": 1, "cached": 0, "failed": 1}
+    assert "Traceback" in (tmp_path / "errors.log").read_text() and lines[1] == "[reproduce] bad: failed: ValueError: no such thing"
+    r.run()                                   # the finished stage is cached, the failed one is tried again
+    assert [s["status"] for s in _stage_log(tmp_path)] == ["failed", "ran", "failed", "cached"]

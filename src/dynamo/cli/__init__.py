@@ -42,13 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true", help="show the traceback of an unexpected error (any position)")
     sub = p.add_subparsers(dest="verb", metavar="VERB")
     for v in VERBS:
-        try:
-            mod = importlib.import_module(f"dynamo.cli.{v}")
-        except ModuleNotFoundError as e:
-            if e.name == f"dynamo.cli.{v}":
-                continue  # verb not built yet
-            raise
-        mod.add_parser(sub)
+        importlib.import_module(f"dynamo.cli.{v}").add_parser(sub)
     return p
 
 

@@ -48,13 +48,7 @@ def config_from_args(args):
                        ("batch_size", args.batch_size), ("lr", args.lr), ("arch", args.arch), ("init", args.init)):
         if val is not None:
             overrides[field] = val
-    if args.method != "dynamo":
-        from dynamo.ssl import objective_module
-
-        defaults = dict(getattr(objective_module(args.method), "DEFAULTS", {}))
-        defaults.update(overrides)
-        overrides = defaults
-    return make_config(args.preset, overrides, ablation=args.ablation)
+    return make_config(args.preset, overrides, ablation=args.ablation, method_defaults=True)
 
 
 def run(args) -> int:

@@ -17,22 +17,9 @@ def add_parser(sub):
     p.set_defaults(func=run)
 
 
-def format_probe(r: dict) -> str:
-    names = r.get("state_names") or [f"s{i}" for i in range(len(r["linear_r2"]))]
-    w = max(10, max(len(n) for n in names) + 1)
-    lines = [f"{'state':<{w}} {'R^2':>7} {'kNN err':>9} {'random':>9} {'ratio':>7}"]
-    for n, a, b, c in zip(names, r["linear_r2"], r["knn_error"], r["knn_error_random"]):
-        lines.append(f"{n:<{w}} {a:7.3f} {b:9.4f} {c:9.4f} {b / max(c, 1e-12):7.3f}")
-    lines.append(f"{'mean':<{w}} {r['linear_r2_mean']:7.3f}")
-    if "nn_action_mse" in r:
-        lines.append(f"1-NN action MSE {r['nn_action_mse']:.5f} (predicting the mean action: {r['mean_action_mse']:.5f})")
-    lines.append(f"train frames {r['n_train_frames']}, held-out frames {r['n_test_frames']}")
-    return "\n".join(lines)
-
-
 def run(args) -> int:
     from dynamo.cli import print_json
-    from dynamo.eval.probes import probe
+    from dynamo.eval.probes import format_probe, probe
 
     r = probe(args.encoder, args.data, k=args.k, val_fraction=args.val_fraction, seed=args.seed, device=args.device,
               progress=True)

@@ -35,11 +35,8 @@ def add_parser(sub):
     p.set_defaults(func=run)
 
 
-from dynamo.config import parse_sets  # noqa: E402  (the one --set parser, shared by every verb)
-
-
 def run(args) -> int:
-
+    from dynamo.config import parse_sets
     from dynamo.outputs import check_output, input_paths
     from dynamo.policies import train_policy
     from dynamo.utils import default_device

@@ -23,11 +23,16 @@ def query_frame(store: EpisodeStore, val_fraction: float = 0.1, seed: int = 0) -
     return int((store.episode_starts[e] + store.episode_ends[e]) // 2)
 
 
+def train_frames(store: EpisodeStore, val_fraction: float = 0.1, seed: int = 0) -> np.ndarray:
+    """Global indices of the frames of the training episodes (the probes' split): the neighbour candidates."""
+    train, _ = split_episodes(store.n_episodes, val_fraction, seed)
+    return np.concatenate([np.arange(store.episode_starts[e], store.episode_ends[e]) for e in train])
+
+
 def nearest_neighbours(emb: np.ndarray, store: EpisodeStore, query: int, k: int = 20, val_fraction: float = 0.1,
                        seed: int = 0) -> np.ndarray:
     """Indices of the ``k`` training frames nearest to frame ``query`` in ``emb`` (N, D), nearest first."""
-    train, _ = split_episodes(store.n_episodes, val_fraction, seed)
-    cand = np.concatenate([np.arange(store.episode_starts[e], store.episode_ends[e]) for e in train])
+    cand = train_frames(store, val_fraction, seed)
     d = ((emb[cand].astype(np.float64) - emb[query].astype(np.float64)) ** 2).sum(1)
     return cand[np.argsort(d, kind="stable")[:k]]
 
@@ -42,8 +47,7 @@ def neighbour_figure(store: EpisodeStore, embeddings: dict[str, np.ndarray], out
 
     q = query_frame(store) if query is None else int(query)
     state = store.array("state") if store.has_state else None
-    train, _ = split_episodes(store.n_episodes, 0.1, 0)
-    cand = np.concatenate([np.arange(store.episode_starts[e], store.episode_ends[e]) for e in train])
+    cand = train_frames(store)
     rand = np.random.default_rng(seed).choice(cand, size=min(k, len(cand)), replace=False)
     names = list(embeddings)
     nn = {m: nearest_neighbours(embeddings[m], store, q, k) for m in names}

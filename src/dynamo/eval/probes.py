@@ -144,3 +144,17 @@ def probe(encoder_spec: str, data, k: int = 20, val_fraction: float = 0.1, seed:
     unit = emb / np.maximum(np.linalg.norm(emb, axis=1, keepdims=True), 1e-12)
     out["embed_dir_std"] = float(unit.std(0).mean() * np.sqrt(emb.shape[1]))   # see dynamo.ssl.base.direction_std
     return out
+
+
+def format_probe(r: dict) -> str:
+    """A probe result as a table: per state dimension its R^2, kNN error, random-match error and their ratio."""
+    names = r.get("state_names") or [f"s{i}" for i in range(len(r["linear_r2"]))]
+    w = max(10, max(len(n) for n in names) + 1)
+    lines = [f"{'state':<{w}} {'R^2':>7} {'kNN err':>9} {'random':>9} {'ratio':>7}"]
+    for n, a, b, c in zip(names, r["linear_r2"], r["knn_error"], r["knn_error_random"]):
+        lines.append(f"{n:<{w}} {a:7.3f} {b:9.4f} {c:9.4f} {b / max(c, 1e-12):7.3f}")
+    lines.append(f"{'mean':<{w}} {r['linear_r2_mean']:7.3f}")
+    if "nn_action_mse" in r:
+        lines.append(f"1-NN action MSE {r['nn_action_mse']:.5f} (predicting the mean action: {r['mean_action_mse']:.5f})")
+    lines.append(f"train frames {r['n_train_frames']}, held-out frames {r['n_test_frames']}")
+    return "\n".join(lines)

@@ -90,10 +90,14 @@ def _ordered(records, key):
     return seen
 
 
-def write_markdown(path, title: str, records: list[dict], relative_to: str | None = None, notes: list[str] = ()) -> str:
-    rows, cols = _ordered(records, "row"), _ordered(records, "column")
+def _layout(records):
+    """(row keys, columns, {(row, column): record}, {row: label}) in the records' order."""
     by = {(r["row"], r["column"]): r for r in records}
-    labels = {r["row"]: r["label"] for r in records}
+    return _ordered(records, "row"), _ordered(records, "column"), by, {r["row"]: r["label"] for r in records}
+
+
+def write_markdown(path, title: str, records: list[dict], relative_to: str | None = None, notes: list[str] = ()) -> str:
+    rows, cols, by, labels = _layout(records)
     rel = relative_to is not None
     envs = _ordered(records, "env") if all("env" in r for r in records) else []
     head = ["Representation"]
@@ -148,9 +152,7 @@ def write_plot(path, title: str, records: list[dict], relative_to: str | None = 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows, cols = _ordered(records, "row"), _ordered(records, "column")
-    by = {(r["row"], r["column"]): r for r in records}
-    labels = {r["row"]: r["label"] for r in records}
+    rows, cols, by, labels = _layout(records)
     rel = relative_to is not None
     width = 0.8 / max(1, len(rows))
     fig, axes = plt.subplots(1, len(cols), figsize=(max(4.0, 0.45 * len(rows) + 1.5) * len(cols), 3.8), squeeze=False)

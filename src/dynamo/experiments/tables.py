@@ -1,5 +1,5 @@
 """The paper's comparison tables as data: rows (representations / ablations), columns (envs / policy classes), the
-paper's numbers, and the budgets of each scale. The runner that fills them is :mod:`dynamo.cli.reproduce`.
+paper's numbers, and the budgets of each scale. The runner that fills them is :mod:`dynamo.experiments.reproduce`.
 
     Table 1  frozen representations x envs, VQ-BeT (mini: the MINI_BUDGETS policy)   absolute metric
     Table 3  frozen representations x policy classes, Push-T                          absolute metric
@@ -35,6 +35,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from dynamo.encoders.pretrained import PUBLISHED as ENCODER_PUBLISHED
 from dynamo.errors import DynamoError
 
 # ---- environments ---------------------------------------------------------------------------------------------
@@ -56,13 +57,12 @@ BLOCK_DIMS = {"pusht": [2, 3], "blockpush": [2, 3, 5, 6],                    # s
               **{w: [2, 3] for w in TOY_WORLDS}}
 PAPER_ENVS = {"kitchen": "Franka Kitchen", "blockpush": "Block Pushing", "pusht": "Push-T", "libero": "LIBERO Goal"}
 
-# where each pretrained representation's weights file is published (nothing is downloaded here)
+# where each pretrained representation's weights file is published (nothing is downloaded here): the encoders'
+# list (R3M, VC-1, MVP), and torchvision's ImageNet file, which dynamo.encoders loads itself
 WEIGHTS = ("imagenet", "r3m", "vc1", "mvp")
 PUBLISHED = {
     "imagenet": "torchvision's resnet18-f37072fd.pth (https://download.pytorch.org/models/resnet18-f37072fd.pth)",
-    "r3m": "r3m_18 model.pt (https://github.com/facebookresearch/r3m)",
-    "vc1": "vc1_vitb.pth (https://dl.fbaipublicfiles.com/eai-vc/vc1_vitb.pth)",
-    "mvp": "mae_pretrain_egosoup_vit_base.pth (https://github.com/ir413/mvp)",
+    **ENCODER_PUBLISHED,
 }
 
 
@@ -269,7 +269,7 @@ def check_budget(b: dict) -> dict:
     per-env groups' envs, ``pretrain_overrides`` as PretrainConfig fields and ``policy_overrides.POLICY[.ENV]`` as
     that policy's config fields. Returns the budget (normalised values) or raises one DynamoError."""
     from dynamo.config import PretrainConfig
-    from dynamo.policies.base import policy_class
+    from dynamo.policies import policy_class
     from dynamo.settings import check_dataclass, check_settings, check_value
 
     where = "budget setting"
@@ -321,21 +321,19 @@ def segment_of(cfg, window: int) -> int | None:
 
 def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action_dim: int,
                     weights: dict | None = None):
-    """(PretrainConfig, window) of an ssl row: env preset, the method's DEFAULTS, ablation, and the scale's budget
+    """(PretrainConfig, window) of an ssl row: env preset, ablation, the method's DEFAULTS, and the scale's budget
     (mini: steps and batch so that steps x batch x images per sample x views = pretrain_images, see the module doc)."""
     from dynamo.config import PRESETS, make_config
-    from dynamo.ssl import build_objective, objective_module
+    from dynamo.ssl import build_objective
 
     preset = PRETRAIN_PRESET[env]
-    overrides = dict(getattr(objective_module(rep.method), "DEFAULTS", {})) if rep.method != "dynamo" else {}
-    overrides["method"] = rep.method
+    overrides = {"method": rep.method}
     if rep.method == "mae":
         size = per_env(b, "image_size", env)
         overrides.update(arch=b["mae_arch"], arch_kwargs={"img_size": size})
     else:
         overrides["arch"] = b["arch"]
-    if rep.weights:
-        overrides["arch"] = "resnet18"       # ImageNet weights are a torchvision ResNet18  # fine-tuning (Table 4): the *_ft preset (lr 1e-5, no forward-dynamics dropout, cosine)
+    if rep.weights:                          # fine-tuning (Table 4): the *_ft preset (lr 1e-5, no fd dropout, cosine)
         path = (weights or {}).get(rep.weights)
         if f"{preset}_ft" in PRESETS:
             preset = f"{preset}_ft"
@@ -347,7 +345,7 @@ def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action
     if rep.weights:                          # ImageNet weights are a torchvision ResNet18
         overrides.update(arch="resnet18", arch_kwargs={})
     overrides.update(seed=int(seed), ckpt_every=int(b["ckpt_every"]))
-    cfg = make_config(preset, overrides, ablation=rep.ablation)
+    cfg = make_config(preset, overrides, ablation=rep.ablation, method_defaults=True)
     window = build_objective(cfg, n_views=n_views, action_dim=action_dim).window
     if b.get("pretrain_images"):
         seg = segment_of(cfg, window)
@@ -359,7 +357,8 @@ def pretrain_config(rep: Rep, env: str, seed: int, b: dict, n_views: int, action
             batch = max(1, int(b["frames_per_step"]) // per_sample)
             per_step = batch * per_sample
         steps = max(1, math.ceil(int(b["pretrain_images"]) / per_step))
-        cfg = make_config(preset, {**overrides, "batch_size": batch, "steps": steps}, ablation=rep.ablation)
+        cfg = make_config(preset, {**overrides, "batch_size": batch, "steps": steps}, ablation=rep.ablation,
+                          method_defaults=True)
     return cfg, window
 
 
