@@ -1,5 +1,5 @@
-"""Checkpoints of a pretraining run: safetensors for tensors, JSON for everything else (nothing pickled is ever
-loaded).
+"""The run folder of a pretraining run: its checkpoints (safetensors for tensors, JSON for everything else;
+nothing pickled is ever loaded) and what ``--resume`` / ``--overwrite`` may touch (:func:`claim_run`).
 
     RUN/ckpt/step-000500/   model.safetensors, optim.safetensors, rng.safetensors, state.json
     RUN/ckpt/LATEST         {"step": 500, "dir": "step-000500"}: the newest whole checkpoint
@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from contextlib import nullcontext
 from pathlib import Path
 
 import torch
@@ -121,3 +122,36 @@ def load_checkpoint(run: Path, model: torch.nn.Module, opt) -> dict:
     if "cuda" in rng and torch.cuda.is_available():
         torch.cuda.set_rng_state(rng["cuda"])
     return state
+
+
+# what a run folder holds (dynamo.train): all of it, and only it, is replaced by --overwrite
+RUN_OUTPUTS = ("config.json", "ckpt", "encoder.safetensors", "encoder.json", "tb", "log.jsonl")
+
+
+def claim_run(out: Path, data, init=None, resume: bool = False, overwrite: bool = False):
+    """The output rule (dynamo.outputs) for a run folder, checked before training starts; returns a context for
+    the training (a folder it made and left empty goes on failure).
+
+    A new or empty folder is made and marked. One an earlier pretrain made needs --resume, which never starts
+    over (the folder must hold a checkpoint, ckpt/LATEST), or --overwrite (its RUN_OUTPUTS are removed first, every
+    other file stays). A run with a checkpoint but no mark (written by ``dynamo.train.pretrain`` itself, or before
+    marks) may be resumed. --out equal to, inside or containing --data (or the --init weights) is refused.
+    """
+    from dynamo.outputs import check_inputs, check_output, claimed, input_paths, read_marker, remove_own
+
+    inputs = input_paths(data, init)
+    if resume and overwrite:
+        raise DynamoError("give --resume (continue the run in --out) or --overwrite (start it afresh), not both")
+    if resume:
+        check_inputs(out, inputs)
+        m = read_marker(out)
+        if m is not None and m["verb"] != "pretrain":
+            raise DynamoError(f"--out {out} was written by dynamo {m['verb']}, not dynamo pretrain; nothing to resume")
+        if not (out / "ckpt" / "LATEST").is_file():
+            hint = ("start it afresh with --overwrite instead" if m is not None else
+                    "run without --resume to start it" if not out.exists() else "choose another --out")
+            raise DynamoError(f"--resume: {out} holds no checkpoint (ckpt/LATEST) to continue; {hint}")
+        return nullcontext()
+    if check_output(out, verb="pretrain", inputs=inputs, overwrite=overwrite) == "own":
+        remove_own(out, RUN_OUTPUTS)
+    return claimed(out, verb="pretrain", overwrite=True)

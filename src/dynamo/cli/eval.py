@@ -6,7 +6,6 @@ plus max coverage and success rate), per-episode JSON and videos.
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 
 
@@ -33,82 +32,11 @@ def add_parser(sub):
     return p
 
 
-def policy_env(policy) -> str | None:
-    """The env a loaded policy was trained for: its own ``env``, else its training store's ``env`` attr."""
-    from dynamo.envs.base import REGISTRY
-
-    env = getattr(policy, "env", None)
-    if env not in REGISTRY:
-        data = (getattr(policy, "meta", None) or {}).get("data")
-        try:
-            from dynamo.data.store import EpisodeStore
-
-            env = EpisodeStore(data).attrs.get("env") if data else None
-        except Exception:  # the training data may be gone: then we just do not know
-            env = None
-    return env if env in REGISTRY else None
-
-
-def policy_factory(spec: str, env_name: str | None):
-    """(picklable factory, name, the policy's image size or None, its env or None) for --policy SPEC."""
-    from dynamo.errors import DynamoError
-    from dynamo.policies.deploy import load_policy
-    from dynamo.eval.rollout import ExpertPolicy, RandomPolicy
-
-    if spec == "expert":
-        return functools.partial(ExpertPolicy, env_name or "pusht"), "expert", None, None
-    if spec == "random":
-        return RandomPolicy, "random", None, None
-    path = Path(spec)
-    if not path.is_dir():
-        raise DynamoError(f"{spec}: not a policy folder (expected expert, random or a folder from train-policy)")
-    probe = load_policy(path)  # fail here, once, with the loader's message, before starting workers
-    size, env = getattr(probe, "image_size", None), policy_env(probe)
-    del probe
-    return functools.partial(load_policy, str(path)), str(path), size, env
-
-
-def _inside(path, folder) -> bool:
-    return path is not None and Path(path).resolve().parent == Path(folder).resolve()
-
-
-def _is_eval_report(path) -> bool:
-    import json
-
-    try:
-        r = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(r, dict) and set(r) == {"summary", "episodes"}
-
-
-def claim_outputs(args, out):
-    """The output rule (dynamo.outputs) for eval, checked before any rollout; returns a context for the rollouts.
-
-    --video DIR is a folder eval makes and marks; an earlier eval's needs --overwrite, which removes only the
-    videos and report that its mark lists. --out FILE may replace only an earlier eval report, with --overwrite.
-    Neither may be, lie inside or contain the policy folder.
-    """
-    from contextlib import nullcontext
-
-    from dynamo.outputs import check_file_output, check_inputs, claimed, input_paths, own_entries
-
-    inputs = input_paths(args.policy) if args.policy not in ("expert", "random") else []
-    if args.video:
-        check_inputs(args.video, inputs, "--video")
-    own = own_entries(args.video) if args.video and _inside(out, args.video) else set()
-    if out and Path(out).name not in own:
-        check_file_output(out, verb="eval", inputs=inputs, overwrite=args.overwrite, is_own=_is_eval_report)
-    if not args.video:
-        return nullcontext()
-    return claimed(args.video, verb="eval", inputs=inputs, overwrite=args.overwrite, name="--video")
-
-
 def run(args) -> int:
     from dynamo.errors import DynamoError
     from dynamo.cli import print_json
     from dynamo.envs.base import get_spec
-    from dynamo.eval.rollout import evaluate
+    from dynamo.eval.rollout import claim_outputs, evaluate, inside, policy_factory
 
     if args.env is not None:
         get_spec(args.env)
@@ -119,7 +47,7 @@ def run(args) -> int:
         raise DynamoError(f"{name}: a policy for {trained_env!r} cannot be evaluated on {args.env!r} (use --env {trained_env})")
     image_size = args.image_size or policy_size or 96
     out = args.out or (str(Path(args.video) / "eval.json") if args.video else None)
-    with claim_outputs(args, out):
+    with claim_outputs(args.policy, args.video, out, args.overwrite):
         result = evaluate(args.env, factory, args.episodes, seed=args.seed, workers=args.workers,
                           image_size=image_size, video_dir=args.video, n_videos=args.n_videos,
                           max_steps=args.max_steps, out=out, progress=not args.no_progress)
@@ -132,10 +60,10 @@ def run(args) -> int:
     if args.video:
         from dynamo.outputs import mark
 
-        mine = [Path(v).name for v in videos] + ([Path(out).name] if _inside(out, args.video) else [])
+        mine = [Path(v).name for v in videos] + ([Path(out).name] if inside(out, args.video) else [])
         mark(args.video, "eval", mine)
     keys = [k for k in ("final_coverage_mean", "max_coverage_mean", "blocks_in_target_mean", "p1", "p2",
-                        "final_distance_mean", "success_rate") if k in s]
+                        "tasks_completed_mean", "final_distance_mean", "success_rate") if k in s]
     print(f"{args.env} / {name}: " + ", ".join(f"{k} {s[k]:.3f}" for k in keys)
           + f" over {s['episodes']} episodes ({s['env_steps_per_s']:.0f} env steps/s)")
     if args.json:

@@ -54,6 +54,7 @@ def config_from_args(args):
 def run(args) -> int:
     from dynamo.errors import DynamoError
     from dynamo.cli import print_json
+    from dynamo.checkpoint import claim_run
     from dynamo.train import Trainer, pretrain
 
     if args.time_limit is not None and not args.time_limit >= 0:
@@ -72,7 +73,7 @@ def run(args) -> int:
         if args.json:
             print_json({"run": str(out), **est})
         return 0
-    with claim_run(out, args):
+    with claim_run(out, args.data, args.init, resume=args.resume, overwrite=args.overwrite):
         last = pretrain(cfg, args.data, out, resume=args.resume, device=args.device, progress=not args.no_progress,
                         max_seconds=args.time_limit)
     if last["finished"]:
@@ -81,42 +82,6 @@ def run(args) -> int:
     if args.json:
         print_json({"run": str(out), **last})
     return 0
-
-
-# what a run folder holds (dynamo.train): all of it, and only it, is replaced by --overwrite
-RUN_OUTPUTS = ("config.json", "ckpt", "encoder.safetensors", "encoder.json", "tb", "log.jsonl")
-
-
-def claim_run(out: Path, args):
-    """The output rule (dynamo.outputs) for a run folder, checked before training starts; returns a context for
-    the training (a folder it made and left empty goes on failure).
-
-    A new or empty folder is made and marked. One an earlier pretrain made needs --resume, which never starts
-    over (the folder must hold a checkpoint, ckpt/LATEST), or --overwrite (its RUN_OUTPUTS are removed first, every
-    other file stays). A run with a checkpoint but no mark (written by ``dynamo.train.pretrain`` itself, or before
-    marks) may be resumed. --out equal to, inside or containing --data (or the --init weights) is refused.
-    """
-    from contextlib import nullcontext
-
-    from dynamo.errors import DynamoError
-    from dynamo.outputs import check_inputs, check_output, claimed, input_paths, read_marker, remove_own
-
-    inputs = input_paths(args.data, args.init)
-    if args.resume and args.overwrite:
-        raise DynamoError("give --resume (continue the run in --out) or --overwrite (start it afresh), not both")
-    if args.resume:
-        check_inputs(out, inputs)
-        m = read_marker(out)
-        if m is not None and m["verb"] != "pretrain":
-            raise DynamoError(f"--out {out} was written by dynamo {m['verb']}, not dynamo pretrain; nothing to resume")
-        if not (out / "ckpt" / "LATEST").is_file():
-            hint = ("start it afresh with --overwrite instead" if m is not None else
-                    "run without --resume to start it" if not out.exists() else "choose another --out")
-            raise DynamoError(f"--resume: {out} holds no checkpoint (ckpt/LATEST) to continue; {hint}")
-        return nullcontext()
-    if check_output(out, verb="pretrain", inputs=inputs, overwrite=args.overwrite) == "own":
-        remove_own(out, RUN_OUTPUTS)
-    return claimed(out, verb="pretrain", overwrite=True)
 
 
 def _hms(seconds: float) -> str:

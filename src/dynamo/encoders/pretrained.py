@@ -34,7 +34,8 @@ from dynamo.encoders.resnet import ResNet18Encoder
 from dynamo.encoders.vit import ViTEncoder
 from dynamo.encoders.weights import read_state_dict
 
-PUBLISHED = {
+PUBLISHED = {   # where each representation's weights file is published (nothing is downloaded here)
+    "imagenet": "torchvision's resnet18-f37072fd.pth (https://download.pytorch.org/models/resnet18-f37072fd.pth)",
     "r3m": ("model.pt of r3m_18 / r3m_34 / r3m_50 from https://github.com/facebookresearch/r3m (the Google Drive "
             "links in r3m/__init__.py; r3m_50: https://drive.google.com/uc?id=1Xu0ssuG0N1zjZS54wmWzJ7-nb0-7XzbA, "
             "r3m_18: https://drive.google.com/uc?id=1A1ic-p4KtYlKXdXHcV2QV0cUzI4kn0u-)"),

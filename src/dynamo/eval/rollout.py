@@ -20,6 +20,7 @@ max_coverage_mean, success_rate, episodes).
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import time
@@ -152,3 +153,73 @@ def evaluate(env_name: str, policy_factory: Callable, episodes: int, seed: int =
     if out is not None:
         write_json(out, result)
     return result
+
+
+# ---- what `dynamo eval` rolls out, and where it may write ---------------------------------------------
+def policy_env(policy) -> str | None:
+    """The env a loaded policy was trained for: its own ``env``, else its training store's ``env`` attr."""
+    from dynamo.envs.base import REGISTRY
+
+    env = getattr(policy, "env", None)
+    if env not in REGISTRY:
+        data = (getattr(policy, "meta", None) or {}).get("data")
+        try:
+            from dynamo.data.store import EpisodeStore
+
+            env = EpisodeStore(data).attrs.get("env") if data else None
+        except Exception:  # the training data may be gone: then we just do not know
+            env = None
+    return env if env in REGISTRY else None
+
+
+def policy_factory(spec: str, env_name: str | None):
+    """(picklable factory, name, the policy's image size or None, its env or None) for --policy SPEC."""
+    from dynamo.policies.deploy import load_policy
+
+    if spec == "expert":
+        return functools.partial(ExpertPolicy, env_name or "pusht"), "expert", None, None
+    if spec == "random":
+        return RandomPolicy, "random", None, None
+    path = Path(spec)
+    if not path.is_dir():
+        raise DynamoError(f"{spec}: not a policy folder (expected expert, random or a folder from train-policy)")
+    probe = load_policy(path)  # fail here, once, with the loader's message, before starting workers
+    size, env = getattr(probe, "image_size", None), policy_env(probe)
+    del probe
+    return functools.partial(load_policy, str(path)), str(path), size, env
+
+
+def inside(path, folder) -> bool:
+    return path is not None and Path(path).resolve().parent == Path(folder).resolve()
+
+
+def _is_eval_report(path) -> bool:
+    import json
+
+    try:
+        r = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(r, dict) and set(r) == {"summary", "episodes"}
+
+
+def claim_outputs(policy: str, video, out, overwrite: bool = False):
+    """The output rule (dynamo.outputs) for eval, checked before any rollout; returns a context for the rollouts.
+
+    --video DIR is a folder eval makes and marks; an earlier eval's needs --overwrite, which removes only the
+    videos and report that its mark lists. --out FILE may replace only an earlier eval report, with --overwrite.
+    Neither may be, lie inside or contain the policy folder.
+    """
+    from contextlib import nullcontext
+
+    from dynamo.outputs import check_file_output, check_inputs, claimed, input_paths, own_entries
+
+    inputs = input_paths(policy) if policy not in ("expert", "random") else []
+    if video:
+        check_inputs(video, inputs, "--video")
+    own = own_entries(video) if video and inside(out, video) else set()
+    if out and Path(out).name not in own:
+        check_file_output(out, verb="eval", inputs=inputs, overwrite=overwrite, is_own=_is_eval_report)
+    if not video:
+        return nullcontext()
+    return claimed(video, verb="eval", inputs=inputs, overwrite=overwrite, name="--video")

@@ -178,11 +178,13 @@ def env_data(run: Run, runner: Runner, env: str) -> EnvData:
 
 def weights_status(weights: dict, key: str) -> str | None:
     """Why a row that needs weights file ``key`` cannot run (None: the file is there)."""
+    from dynamo.encoders.pretrained import PUBLISHED
+
     path = weights.get(key)
     if not path:
-        return f"weights missing: give --{key} PATH ({R.PUBLISHED[key]})"
+        return f"weights missing: give --{key} PATH ({PUBLISHED[key]})"
     if not Path(path).is_file():
-        return f"weights missing: {path} not found ({R.PUBLISHED[key]})"
+        return f"weights missing: {path} not found ({PUBLISHED[key]})"
     return None
 
 

@@ -35,7 +35,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from dynamo.encoders.pretrained import PUBLISHED as ENCODER_PUBLISHED
 from dynamo.errors import DynamoError
 
 # ---- environments ---------------------------------------------------------------------------------------------
@@ -57,13 +56,7 @@ BLOCK_DIMS = {"pusht": [2, 3], "blockpush": [2, 3, 5, 6],                    # s
               **{w: [2, 3] for w in TOY_WORLDS}}
 PAPER_ENVS = {"kitchen": "Franka Kitchen", "blockpush": "Block Pushing", "pusht": "Push-T", "libero": "LIBERO Goal"}
 
-# where each pretrained representation's weights file is published (nothing is downloaded here): the encoders'
-# list (R3M, VC-1, MVP), and torchvision's ImageNet file, which dynamo.encoders loads itself
-WEIGHTS = ("imagenet", "r3m", "vc1", "mvp")
-PUBLISHED = {
-    "imagenet": "torchvision's resnet18-f37072fd.pth (https://download.pytorch.org/models/resnet18-f37072fd.pth)",
-    **ENCODER_PUBLISHED,
-}
+WEIGHTS = ("imagenet", "r3m", "vc1", "mvp")   # pretrained rows (dynamo.encoders.pretrained.PUBLISHED: where each file is)
 
 
 # ---- rows -----------------------------------------------------------------------------------------------------
