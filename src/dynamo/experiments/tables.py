@@ -41,18 +41,20 @@ from dynamo.errors import DynamoError
 # the toy worlds (dynamo.envs.toy): "toy" has a large arm swinging on its own (a distractor), "toy_robot" makes that
 # arm the agent's own link, moved by the actions (the paper's premise, as in Block Pushing; the quickstart's world)
 TOY_WORLDS = ("toy", "toy_robot")
-ENV_METRIC = {"pusht": "final_coverage_mean", "blockpush": "blocks_in_target_mean",
+ENV_METRIC = {"pusht": "final_coverage_mean", "blockpush": "blocks_in_target_mean", "kitchen": "tasks_completed_mean",
               **{w: "success_rate" for w in TOY_WORLDS}}
 METRIC_LABEL = {"pusht": "final coverage (/1)", "blockpush": "blocks in target (/2)",
-                **{w: "success rate (/1)" for w in TOY_WORLDS}}
-PRETRAIN_PRESET = {"pusht": "pusht", "blockpush": "blockpush", **{w: "toy" for w in TOY_WORLDS}}
+                "kitchen": "tasks completed (/4)", **{w: "success rate (/1)" for w in TOY_WORLDS}}
+PRETRAIN_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "kitchen": "kitchen", **{w: "toy" for w in TOY_WORLDS}}
 # policy hyperparameter rows (each policy's PRESETS): "pusht" is the CPU budget a new user gets by default,
 # "pusht-paper" the paper's Tables 11-13 (what --scale paper runs)
-POLICY_PRESET = {"pusht": "pusht", "blockpush": "blockpush", **{w: None for w in TOY_WORLDS}}
-PAPER_POLICY_PRESET = dict(POLICY_PRESET, pusht="pusht-paper")
-ACTION_DIM = {"pusht": 2, "blockpush": 2, **{w: 2 for w in TOY_WORLDS}}
-PROPRIO_DIMS = {"pusht": 2, "blockpush": 2, **{w: 2 for w in TOY_WORLDS}}   # agent / effector x, y: first 2 state dims
-BLOCK_DIMS = {"pusht": [2, 3], "blockpush": [2, 3, 5, 6],                    # state dims of the block(s) position
+POLICY_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "kitchen": None, **{w: None for w in TOY_WORLDS}}
+PAPER_POLICY_PRESET = dict(POLICY_PRESET, pusht="pusht-paper", kitchen="kitchen")   # kitchen: VQ-BeT's Table 11 row
+ACTION_DIM = {"pusht": 2, "blockpush": 2, "kitchen": 9, **{w: 2 for w in TOY_WORLDS}}
+# proprioception: the first state dims (agent / effector x, y; the Franka's 7 joints and 2 fingers)
+PROPRIO_DIMS = {"pusht": 2, "blockpush": 2, "kitchen": 9, **{w: 2 for w in TOY_WORLDS}}
+BLOCK_DIMS = {"pusht": [2, 3], "blockpush": [2, 3, 5, 6],                    # state dims of the task's object(s):
+              "kitchen": list(range(9, 26)),                                 # kitchen: the appliances' joints, kettle x y z
               **{w: [2, 3] for w in TOY_WORLDS}}
 PAPER_ENVS = {"kitchen": "Franka Kitchen", "blockpush": "Block Pushing", "pusht": "Push-T", "libero": "LIBERO Goal"}
 
@@ -171,8 +173,8 @@ def get_table(number: int) -> Table:
 # ---- budgets --------------------------------------------------------------------------------------------------
 # --scale mini: a 2-core CPU (the calibration is in the module doc).
 MINI_BUDGETS: dict = {
-    "image_size": {"pusht": 64, "toy": 64, "toy_robot": 64, "blockpush": 96},     # px, square
-    "episodes": {"pusht": 100, "toy": 120, "toy_robot": 120, "blockpush": 100},   # expert demos collected (seed 0)
+    "image_size": {"pusht": 64, "toy": 64, "toy_robot": 64, "blockpush": 96, "kitchen": 64},     # px, square
+    "episodes": {"pusht": 100, "toy": 120, "toy_robot": 120, "blockpush": 100, "kitchen": 100},  # expert demos (seed 0)
     "pretrain_images": 18_000,     # encoder images seen per method = steps x batch x window x views
     "frames_per_step": 60,         # batch = frames_per_step // (window x views)  (DynaMo 12 x 5 -> 300 steps)
     "ckpt_every": 100,             # pretraining checkpoints (a killed run resumes from the last one)
@@ -188,7 +190,7 @@ MINI_BUDGETS: dict = {
         "diffusion": dict(steps=3000, n_layer=4, n_emb=128, lr=1e-3),
         "knn": dict(),
     },
-    "eval_episodes": {"pusht": 10, "toy": 20, "toy_robot": 20, "blockpush": 10},
+    "eval_episodes": {"pusht": 10, "toy": 20, "toy_robot": 20, "blockpush": 10, "kitchen": 10},
     "eval_workers": 2,
     "eval_max_steps": None,        # None: the env's own step limit (Push-T 300, toy 80, blockpush 350)
     "eval_device": "cpu",          # rollout workers' encoder device ("auto": the run's --device)
@@ -196,8 +198,8 @@ MINI_BUDGETS: dict = {
 
 # --scale paper: the paper's settings, for a GPU (appendix B: Tables 7-13; 100 rollouts per evaluation).
 PAPER_BUDGETS: dict = {
-    "image_size": {"pusht": 224, "toy": 224, "toy_robot": 224, "blockpush": 224},
-    "episodes": {"pusht": 206, "toy": 1000, "toy_robot": 1000, "blockpush": 1000},
+    "image_size": {"pusht": 224, "toy": 224, "toy_robot": 224, "blockpush": 224, "kitchen": 224},
+    "episodes": {"pusht": 206, "toy": 1000, "toy_robot": 1000, "blockpush": 1000, "kitchen": 566},
     "pretrain_images": None,       # None: epochs from the preset (DynaMo 40) and each method's DEFAULTS (200 / 400)
     "frames_per_step": None,
     "ckpt_every": 500,
@@ -208,15 +210,15 @@ PAPER_BUDGETS: dict = {
     "policy": "vqbet",
     "policy_preset": PAPER_POLICY_PRESET,
     "policy_overrides": {
-        "vqbet": {"pusht": dict(epochs=5000), "blockpush": dict(epochs=300), "toy": dict(epochs=300),
-                  "toy_robot": dict(epochs=300)},
+        "vqbet": {"pusht": dict(epochs=5000), "blockpush": dict(epochs=300), "kitchen": dict(epochs=1000),
+                  "toy": dict(epochs=300), "toy_robot": dict(epochs=300)},
         "diffusion": {"pusht": dict(epochs=2000), "blockpush": dict(epochs=2000), "toy": dict(epochs=2000),
                       "toy_robot": dict(epochs=2000)},
         "mlp": {"pusht": dict(epochs=2000), "blockpush": dict(epochs=2000), "toy": dict(epochs=2000),
                 "toy_robot": dict(epochs=2000)},
         "knn": {},
     },
-    "eval_episodes": {"pusht": 100, "toy": 100, "toy_robot": 100, "blockpush": 100},
+    "eval_episodes": {"pusht": 100, "toy": 100, "toy_robot": 100, "blockpush": 100, "kitchen": 100},
     "eval_workers": 8,
     "eval_max_steps": None,
     "eval_device": "auto",
