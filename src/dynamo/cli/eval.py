@@ -14,7 +14,7 @@ def add_parser(sub):
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--policy", required=True, help="expert | random | a policy folder (dynamo train-policy output)")
     p.add_argument("--env", default=None,
-                   help="environment name (pusht, blockpush, toy; default: the policy's training env, else pusht)")
+                   help="environment name (pusht, blockpush, kitchen, toy; default: the policy's training env, else pusht)")
     p.add_argument("--episodes", type=int, default=100, help="number of seeded rollouts (the paper: 100)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed S: episode i uses env seed 10**9 + S*100000 + i")

@@ -42,6 +42,8 @@ REGISTRY: dict[str, EnvSpec] = {
                              "(top or bottom edge) per episode, as in toy_robot", 80, 1),
     "pusht": EnvSpec("pusht", "dynamo.envs.pusht", "Push-T (gym-pusht), coverage of the goal area", 300, 1),
     "blockpush": EnvSpec("blockpush", "dynamo.envs.blockpush", "two blocks, two targets, two views (pybullet)", 350, 2),
+    "kitchen": EnvSpec("kitchen", "dynamo.envs.kitchen", "Franka Kitchen (mujoco): 4 of 7 appliance tasks per episode, "
+                       "tasks completed (/4)", 400, 1),
 }
 
 

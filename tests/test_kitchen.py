@@ -1,0 +1,178 @@
+"""Franka Kitchen on plain mujoco: env contract, seeded resets, D4RL completion rule, the paper's metric, the
+scripted expert completing its 4 planned tasks, and a random policy completing none."""
+
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+pytest.importorskip("gymnasium_robotics")
+kt = pytest.importorskip("dynamo.envs.kitchen")
+from dynamo.envs.episode import run_episode  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = kt.make_env(image_size=24)
+    yield e
+    e.close()
+
+
+def test_mujoco_gl_is_set_before_mujoco_is_imported():
+    assert os.environ.get("MUJOCO_GL")           # egl unless the user chose (setdefault in the module)
+
+
+def test_observation_contract(env):
+    obs, info = env.reset(seed=1)
+    assert obs["pixels"].shape == (1, 24, 24, 3) and obs["pixels"].dtype == np.uint8
+    assert obs["state"].shape == (kt.STATE_DIM,) == (len(kt.STATE_NAMES),) == (30,)
+    assert obs["state"].dtype == np.float32
+    assert env.observation_space.contains(obs)
+    assert env.action_space.shape == (9,) and env.action_space.low.min() == -1 and env.action_space.high.max() == 1
+    assert obs["pixels"].std() > 5                # a real frame, not a blank one
+    assert info["completed"] == [] and info["tasks_completed"] == 0 and not info["is_success"]
+    assert len(info["tasks"]) == 4 and len(set(info["tasks"])) == 4 and set(info["tasks"]) <= set(kt.TASKS)
+    # the state is qpos: robot joints then objects (kettle position at its D4RL start)
+    np.testing.assert_allclose(obs["state"][23:26], kt.INIT_QPOS[23:26], atol=1e-5)
+    np.testing.assert_allclose(obs["state"][:7], kt.INIT_QPOS[:7], atol=env.init_noise + 1e-6)
+    obs2, _, term, trunc, info2 = env.step(np.zeros(9, np.float32))
+    assert obs2["pixels"].shape == (1, 24, 24, 3) and not term and not trunc
+    assert set(info2) >= {"tasks", "completed", "tasks_completed", "new_completions", "is_success"}
+    state_only = kt.make_env(image_size=24, render=False)
+    o, _ = state_only.reset(seed=1)
+    assert o["pixels"].shape == (1, 24, 24, 3) and not o["pixels"].any()
+    np.testing.assert_array_equal(o["state"], obs["state"])
+
+
+def test_reset_is_deterministic_from_the_seed(env):
+    a, ia = env.reset(seed=5)
+    b, ib = env.reset(seed=5)
+    np.testing.assert_array_equal(a["state"], b["state"])
+    np.testing.assert_array_equal(a["pixels"], b["pixels"])
+    assert ia["tasks"] == ib["tasks"] == list(kt.tasks_for_seed(5))
+    c, _ = env.reset(seed=6)
+    assert not np.allclose(a["state"][:7], c["state"][:7])            # seeded arm-joint noise
+    # the planned tasks vary by seed: 4 of the 7 in many orders
+    plans = [kt.tasks_for_seed(s) for s in range(40)]
+    assert len(set(plans)) > 30 and all(len(set(p)) == 4 for p in plans)
+    assert {p[0] for p in plans} == set(kt.TASKS)
+    # same seed, same actions -> same trajectory
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (5, 9)).astype(np.float32)
+    runs = []
+    for _ in range(2):
+        env.reset(seed=9)
+        runs.append(np.stack([env.step(x)[0]["state"] for x in acts]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_d4rl_completion_rule():
+    q = kt.INIT_QPOS.copy()
+    assert kt.tasks_done(q) == []
+    assert kt.BONUS_THRESH == 0.3
+    for task in kt.TASKS:
+        g = q.copy()
+        g[kt.OBS_ELEMENT_INDICES[task]] = kt.OBS_ELEMENT_GOALS[task]
+        assert kt.tasks_done(g) == [task]
+    near, far = q.copy(), q.copy()
+    near[22], far[22] = -0.75 + 0.29, -0.75 + 0.31         # microwave door: distance 0.29 / 0.31 to the goal
+    assert kt.tasks_done(near) == ["microwave"] and kt.tasks_done(far) == []
+
+
+def test_completion_is_detected_by_the_env():
+    env = kt.make_env(image_size=16, render=False)
+    env.reset(seed=0)
+    q = env.data.qpos.copy()
+    q[kt.OBS_ELEMENT_INDICES["slide cabinet"]] = kt.OBS_ELEMENT_GOALS["slide cabinet"]
+    q[kt.OBS_ELEMENT_INDICES["kettle"]] = kt.OBS_ELEMENT_GOALS["kettle"] + np.array([0, 0, 0.005, 0, 0, 0, 0])
+    env.set_state(q)
+    _, reward, term, _, info = env.step(np.zeros(9))
+    assert sorted(info["new_completions"]) == ["kettle", "slide cabinet"]
+    assert sorted(info["completed"]) == ["kettle", "slide cabinet"] and info["tasks_completed"] == 2
+    assert reward == 2.0 and not term
+    _, _, _, _, info = env.step(np.zeros(9))
+    assert info["new_completions"] == [] and info["tasks_completed"] == 2     # counted once, then kept
+    for task in ("microwave", "hinge cabinet"):                             # 4 tasks completed: episode ends
+        q = env.data.qpos.copy()
+        q[kt.OBS_ELEMENT_INDICES[task]] = kt.OBS_ELEMENT_GOALS[task]
+        env.set_state(q)
+    _, _, term, trunc, info = env.step(np.zeros(9))
+    assert term and not trunc and info["tasks_completed"] == 4
+    _, info = env.reset(seed=0)                                             # a fresh reset flags nothing
+    assert info["completed"] == [] and kt.tasks_done(env.data.qpos) == []
+    _, _, _, _, info = env.step(np.zeros(9))
+    assert info["completed"] == []
+
+
+def test_metrics_count_any_of_the_seven_tasks_capped_at_four():
+    def info(done, planned=("microwave", "kettle", "light switch", "slide cabinet")):
+        return {"completed": list(done), "tasks": list(planned),
+                "episode_tasks_completed": sum(t in done for t in planned),
+                "is_success": all(t in done for t in planned)}
+    all4 = ["microwave", "kettle", "light switch", "slide cabinet"]
+    five = [*all4, "hinge cabinet"]
+    other = ["bottom burner", "top burner", "hinge cabinet"]
+    eps = [kt.episode_metrics([info([]), info(all4)]), kt.episode_metrics([info(five)]),
+           kt.episode_metrics([info(other)]), kt.episode_metrics([])]
+    assert [e["tasks_completed"] for e in eps] == [4, 4, 3, 0]
+    assert [e["success"] for e in eps] == [True, True, False, False]
+    agg = kt.aggregate_metrics(eps)
+    assert agg["tasks_completed_mean"] == pytest.approx(2.75) and agg["episodes"] == 4
+    assert [agg[f"p{k}"] for k in range(5)] == [0.25, 0.0, 0.0, 0.25, 0.5] == agg["tasks_completed_hist"]
+    assert agg["success_rate"] == 0.5
+
+
+def test_random_policy_completes_nothing():
+    from dynamo.eval.rollout import RandomPolicy
+
+    env = kt.make_env(image_size=16, render=False, max_steps=150)
+    policy = RandomPolicy()
+    policy.bind_env(env)
+    for seed in (0, 1):
+        ep = run_episode(env, policy, seed, env.max_steps, record=False)   # seeds the action space with the seed
+        assert len(ep["infos"]) == 150 and kt.episode_metrics(ep["infos"])["tasks_completed"] == 0
+
+
+@pytest.mark.parametrize("seed", [0, 7])     # together these plan all 7 tasks
+def test_expert_completes_its_four_tasks(seed):
+    env = kt.make_env(image_size=16, render=False)
+    expert = kt.make_expert(env)
+    ep = run_episode(env, expert, seed, env.max_steps, record=False, terminal_action=kt.TERMINAL_ACTION)
+    m = kt.episode_metrics(ep["infos"])
+    assert ep["terminated"] and len(ep["infos"]) <= kt.MAX_STEPS
+    assert m["success"] and m["tasks_completed"] == 4
+    assert sorted(m["completed"]) == sorted(kt.tasks_for_seed(seed))     # the planned ones, no others
+    done = kt.tasks_done(env.data.qpos.astype(np.float64))              # the real signal, at the end
+    assert set(done) == set(kt.tasks_for_seed(seed))
+
+
+def test_expert_episode_shapes_and_convention():
+    ep = kt.expert_episode(seed=3, image_size=16)
+    T = ep["state"].shape[0]
+    assert ep["frames"].shape == (T, 1, 16, 16, 3) and ep["frames"].dtype == np.uint8
+    assert ep["state"].shape == (T, 30) and ep["state"].dtype == np.float32
+    assert ep["action"].shape == (T, 9) and ep["action"].dtype == np.float32
+    assert ep["success"] and ep["metrics"]["tasks_completed"] == 4
+    assert ep["metrics"]["tasks"] == list(kt.tasks_for_seed(3)) and T == ep["metrics"]["steps"] + 1
+    assert np.abs(ep["action"]).max() <= 1.0 and not ep["action"][-1].any()   # terminal frame + zero action
+    # frame/state 0 is the reset observation, and replaying the actions reproduces the stored states
+    env = kt.make_env(image_size=16)
+    obs, _ = env.reset(seed=3)
+    np.testing.assert_array_equal(obs["state"], ep["state"][0])
+    np.testing.assert_array_equal(obs["pixels"], ep["frames"][0])
+    for t in range(20):
+        obs, *_ = env.step(ep["action"][t])
+    np.testing.assert_array_equal(obs["state"], ep["state"][20])
+    final = kt.tasks_done(ep["state"][-1].astype(np.float64))        # the last task completed shows as done
+    assert ep["metrics"]["completed"][-1] in final and set(final) <= set(ep["metrics"]["tasks"])
+    env.close()
+
+
+def test_unknown_task_and_bad_size_are_user_errors():
+    from dynamo.errors import DynamoError
+
+    with pytest.raises(DynamoError, match="image size"):
+        kt.make_env(image_size=0)
+    with pytest.raises(DynamoError, match="unknown task"):
+        kt.make_env(tasks=("dishwasher",))
