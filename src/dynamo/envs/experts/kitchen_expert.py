@@ -21,10 +21,8 @@ fresh reset, whatever came before. Between tasks the hand backs off along its ap
 joint-space move would sweep it through something an earlier task left open (the hinge-cabinet door, the
 microwave door) or the knobs, kettle, passes through Cartesian via points first.
 
-Each control step, the wanted twist (position error / dt capped at a speed; orientation error as a rotation
-vector / dt) is mapped to joint velocities by damped least squares, plus a null-space pull toward the task's
-pre-grasp posture and a gravity feed-forward ``qfrc_bias / kp / dt`` (the env's position servos re-base their
-target on the measured joint position every step, so at zero action the arm sags ~4 cm per step).
+The hand's moves (damped least squares on the site Jacobian, null-space posture, gravity feed-forward) are
+:class:`dynamo.envs.experts.kitchen_control.ArmController`, which the expert extends with the task scripts.
 The expert reads the simulator (``env.model`` / ``env.data``): it is an oracle, not a learned policy.
 Measured (docs/results/kitchen): all 4 planned tasks on 100/100 fresh seeds (2000-2099) and on the 160
 development seeds (0-59, 100-199), with every planned task still done in the final state of those 160.
@@ -32,72 +30,26 @@ development seeds (0-59, 100-199), with every planned task still done in the fin
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
 
+from dynamo.envs.experts.kitchen_control import (CLOSE, OPEN, ArmController, ExpertConfig, hand_frame, rot_y, rot_z,
+                                                  rotvec)
 from dynamo.errors import DynamoError
 
-OPEN, CLOSE = 1.0, -1.0
 
 
-def _rotvec(R: np.ndarray) -> np.ndarray:
-    """Rotation vector (axis * angle) of a rotation matrix."""
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).reshape(-1))
-    if q[0] < 0:
-        q = -q
-    v = np.zeros(3)
-    mujoco.mju_quat2Vel(v, q, 1.0)
-    return v
 
 
-def _rz(th: float) -> np.ndarray:
-    c, s = np.cos(th), np.sin(th)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _ry(th: float) -> np.ndarray:
-    c, s = np.cos(th), np.sin(th)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def _frame(approach, opening) -> np.ndarray:
-    """Site orientation (columns = site axes in world) with z = approach direction, y = finger-opening direction."""
-    z = np.asarray(approach, float)
-    z = z / np.linalg.norm(z)
-    y = np.asarray(opening, float)
-    y = y - z * (y @ z)
-    y = y / np.linalg.norm(y)
-    return np.stack([np.cross(y, z), y, z], axis=1)
 
 
-@dataclass
-class ExpertConfig:
-    speed: float = 0.8            # m/s, free moves
-    slow: float = 0.35            # m/s, final approach, pushing, pulling
-    carry: float = 0.35           # m/s, carrying the kettle
-    max_w: float = 3.0            # rad/s
-    gain: float = 1.5             # joint-velocity command per wanted joint displacement / dt (servo lag)
-    damping: float = 0.05         # DLS damping
-    null_gain: float = 0.2        # pull toward the task's pre-grasp posture in the Jacobian's null space
-    tol: float = 0.01             # m, waypoint reached
-    rtol: float = 0.08            # rad, orientation reached
-    joint_step: float = 0.2       # rad per step, joint-space moves
-    joint_tol: float = 0.05       # rad, joint-space move done
-    pre: float = 0.12             # m, pre-grasp stand-off along the approach axis
-    retreat: float = 0.08         # m, back-off along the approach axis after a task
-    close_steps: int = 3
-    open_steps: int = 2
-    margin: float = 0.15          # stop acting on a task once its goal distance is below this (D4RL: 0.3)
-    knob_rate: float = 0.2        # rad per step, turning a knob
-    door_rate: float = 0.07       # rad per step, opening a door
-    door_lead: float = 0.14       # rad, how far the hand may run ahead of the door
-    slip: float = 0.012           # m, handle slid toward the fingertips: re-grasp
 
 
-class KitchenExpert:
+class KitchenExpert(ArmController):
     """``reset(tasks=None)`` (default: the env's planned tasks), then ``act(obs) -> (9,) action`` each step."""
 
     def __init__(self, env, cfg: ExpertConfig | None = None, record_pre: bool = True):
@@ -152,63 +104,14 @@ class KitchenExpert:
         return self._action(p, R, grip, speed)
 
     # ---- state helpers ---------------------------------------------------------------------------
-    def pos(self) -> np.ndarray:
-        return self.d.site_xpos[self.sid]
 
-    def rot(self) -> np.ndarray:
-        return self.d.site_xmat[self.sid].reshape(3, 3)
 
-    def site(self, name: str) -> np.ndarray:
-        return self.d.site_xpos[self._site[name]].copy()
 
-    def qpos(self, joint: str) -> float:
-        return float(self.d.qpos[self._jnt[joint]])
 
-    def fingers(self) -> float:
-        return float(self.d.qpos[7] + self.d.qpos[8])
 
     # ---- control ---------------------------------------------------------------------------------
-    def _action(self, p_t, R_t, grip, speed) -> np.ndarray:
-        c, m, d, dt = self.cfg, self.m, self.d, self.env.dt
-        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-        mujoco.mj_jacSite(m, d, jp, jr, self.sid)
-        J = np.vstack([jp[:, :7], jr[:, :7]])
-        v = (np.asarray(p_t) - self.pos()) / dt
-        n = np.linalg.norm(v)
-        if n > speed:
-            v *= speed / n
-        w = _rotvec(np.asarray(R_t) @ self.rot().T) / dt
-        n = np.linalg.norm(w)
-        if n > c.max_w:
-            w *= c.max_w / n
-        tw = np.concatenate([v, w])
-        JJ = J @ J.T + c.damping ** 2 * np.eye(6)
-        dq = J.T @ np.linalg.solve(JJ, tw)
-        if self.q_null is not None:                            # null space: toward a reference posture
-            N = np.eye(7) - np.linalg.pinv(J, rcond=1e-2) @ J
-            dq += N @ (c.null_gain * (self.q_null - d.qpos[:7]) / dt)
-        vel = c.gain * dq + d.qfrc_bias[:7] / self.kp / dt
-        a = np.empty(9)
-        a[:7] = vel / 2.0
-        a[7:] = grip
-        return np.clip(a, -1.0, 1.0)
 
-    def _joint_action(self, q_t, grip) -> np.ndarray:
-        d, dt = self.d, self.env.dt
-        dq = np.clip(np.asarray(q_t) - d.qpos[:7], -self.cfg.joint_step, self.cfg.joint_step)
-        vel = self.cfg.gain * dq / dt + d.qfrc_bias[:7] / self.kp / dt
-        a = np.empty(9)
-        a[:7] = vel / 2.0
-        a[7:] = grip
-        return np.clip(a, -1.0, 1.0)
 
-    def joint_move(self, q, grip, max_steps=40):
-        """Joint-space move to the arm configuration q (7,)."""
-        self.stage = "joints"
-        for _ in range(max_steps):
-            if np.max(np.abs(self.d.qpos[:7] - q)) < self.cfg.joint_tol:
-                return
-            yield ("joints", q, grip)
 
     def approach(self, task, p, R, grip, tol=0.01, rtol=0.05):
         """Go to a task's pre-grasp pose: first in joint space to the arm configuration in which the Cartesian
@@ -224,34 +127,10 @@ class KitchenExpert:
         if self.recording is not None and self._reached(p, R, tol, rtol):
             self.recording[task] = self.d.qpos[:7].copy()
 
-    def _reached(self, p, R, tol=None, rtol=None) -> bool:
-        c = self.cfg
-        return (np.linalg.norm(self.pos() - p) < (tol or c.tol)
-                and np.linalg.norm(_rotvec(R @ self.rot().T)) < (rtol or c.rtol))
 
     # ---- script building blocks (generators of (pos, R, grip, speed)) ------------------------------
-    def goto(self, p, R, grip=None, speed=None, tol=None, rtol=None, max_steps=60, stall=True):
-        grip = self.grip if grip is None else grip
-        speed = speed or self.cfg.speed
-        self.stage = f"goto {np.round(p, 3)}"
-        hist = []
-        for _ in range(max_steps):
-            if self._reached(p, R, tol, rtol):
-                return
-            hist.append(self.pos().copy())
-            if (stall and len(hist) > 4 and np.linalg.norm(hist[-1] - hist[-4]) < 0.003
-                    and np.linalg.norm(hist[-1] - p) < 0.04):   # blocked (contact) close to the target
-                return
-            yield (p, R, grip, speed)
 
-    def hold(self, p, R, grip, steps):
-        self.stage = f"hold {grip}"
-        for _ in range(steps):
-            yield (p, R, grip, self.cfg.slow)
 
-    def gripper(self, grip, steps=4):
-        p, R = self.pos().copy(), self.rot().copy()
-        yield from self.hold(p, R, grip, steps)
 
     def retreat(self):
         c = self.cfg
@@ -302,7 +181,7 @@ class KitchenExpert:
     def knob(self, task: str, site: str):
         """Grasp the knob's bar from the front (fingers either side), turn the wrist about the knob's axis."""
         c = self.cfg
-        R0 = _frame((0, 1, 0), (1, 0, 0))
+        R0 = hand_frame((0, 1, 0), (1, 0, 0))
         k = self.site(site) + np.array([0.0, -0.03, 0.0])   # pads over the bar, tips off the base plate
         yield from self.approach(task, k + np.array([0, -c.pre, 0]), R0, OPEN)
         yield from self.goto(k, R0, OPEN, c.slow, max_steps=15)
@@ -313,12 +192,12 @@ class KitchenExpert:
             if self.d.qpos[self.env.task_indices[task][0]] < goal + 0.06:
                 break
             th = min(th + c.knob_rate, 1.4)
-            yield (k, _ry(th) @ R0, CLOSE, c.slow)
+            yield (k, rot_y(th) @ R0, CLOSE, c.slow)
 
     def light(self):
         """Closed fingers beside the switch lever's tip, sweep it to the left."""
         c = self.cfg
-        R0 = _frame((0, 1, 0), (1, 0, 0))
+        R0 = hand_frame((0, 1, 0), (1, 0, 0))
         tip = self.site("light_site")
         start = tip + np.array([0.06, 0.0, 0.0])
         yield from self.approach("light switch", start + np.array([0, -c.pre, 0]), R0, CLOSE)
@@ -333,10 +212,10 @@ class KitchenExpert:
         """Grasp the handle from the front-right (the hand turned ``yaw`` rad to the left, so that it stays clear
         of an open hinge-cabinet door on the handle's left), slide the door to the right."""
         c = self.cfg
-        R0 = _rz(yaw) @ _frame((0, 1, 0), (1, 0, 0))
+        R0 = rot_z(yaw) @ hand_frame((0, 1, 0), (1, 0, 0))
         if self.cartesian_approach:      # no joint-space move first: of the two equivalent grasps (fingers
-            R1 = R0 @ _rz(np.pi)         # swapped), take the one nearer the hand's orientation (wrist limits)
-            if np.linalg.norm(_rotvec(R1 @ self.rot().T)) < np.linalg.norm(_rotvec(R0 @ self.rot().T)):
+            R1 = R0 @ rot_z(np.pi)         # swapped), take the one nearer the hand's orientation (wrist limits)
+            if np.linalg.norm(rotvec(R1 @ self.rot().T)) < np.linalg.norm(rotvec(R0 @ self.rot().T)):
                 R0 = R1
         h = self.site("slide_site")
         yield from self.approach("slide cabinet", h - c.pre * R0[:, 2], R0, OPEN)
@@ -363,7 +242,7 @@ class KitchenExpert:
         hinge = self.d.xpos[self._body[body]].copy()
         th0 = self.qpos(joint)
         Rdoor = self.d.xmat[self._body[body]].reshape(3, 3).copy()
-        R0 = _frame(Rdoor[:, 1], -Rdoor[:, 0] if flip else Rdoor[:, 0])   # door body's +y points into the cabinet
+        R0 = hand_frame(Rdoor[:, 1], -Rdoor[:, 0] if flip else Rdoor[:, 0])   # door body's +y points into the cabinet
         a0 = R0[:, 2]
         h = self.site(site)
         r0 = h - hinge
@@ -381,7 +260,7 @@ class KitchenExpert:
                 if rel[2] > c.slip or np.linalg.norm(rel) > 0.03:
                     break
                 th = sign * min(sign * th + c.door_rate, sign * cur + c.door_lead, target)
-                yield (hinge + _rz(th) @ r0, R0, CLOSE, c.slow)
+                yield (hinge + rot_z(th) @ r0, R0, CLOSE, c.slow)
             if self.dist(task) < c.margin:
                 break
             yield from self.gripper(OPEN, c.open_steps)
@@ -391,7 +270,7 @@ class KitchenExpert:
         stays clear of the hood and its knobs at the back burner), lift, carry to the top-left burner, put down."""
         c = self.cfg
         a = np.array([0.0, np.sin(tilt), -np.cos(tilt)])
-        R0 = _frame(a, (0.0, np.cos(tilt), np.sin(tilt)))
+        R0 = hand_frame(a, (0.0, np.cos(tilt), np.sin(tilt)))
         h = self.site("kettle_site")
         yield from self.approach("kettle", h - c.pre * a, R0, OPEN, tol=0.005, rtol=0.03)
         yield from self.goto(h, R0, OPEN, c.slow, tol=0.008, max_steps=15)
