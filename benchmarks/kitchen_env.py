@@ -12,7 +12,7 @@ render steps/s / no-render steps/s.
 
 Policies (state-only, no rendering): the expert on seeds ``seed0 .. seed0+N-1`` (its 4 planned tasks per
 seed), and a uniform random policy (the env's action space seeded with the episode seed) over full episodes,
-reported with the paper's metric (mean completed tasks, at most 4), ``p0..p4`` and the success rate.
+reported with the paper's metric (mean completed tasks, at most 4), the fraction with each number of tasks (``tasks_completed_hist``) and the success rate.
 """
 
 from __future__ import annotations

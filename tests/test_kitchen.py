@@ -119,7 +119,7 @@ def test_metrics_count_any_of_the_seven_tasks_capped_at_four():
     assert [e["success"] for e in eps] == [True, True, False, False]
     agg = kt.aggregate_metrics(eps)
     assert agg["tasks_completed_mean"] == pytest.approx(2.75) and agg["episodes"] == 4
-    assert [agg[f"p{k}"] for k in range(5)] == [0.25, 0.0, 0.0, 0.25, 0.5] == agg["tasks_completed_hist"]
+    assert agg["tasks_completed_hist"] == [0.25, 0.0, 0.0, 0.25, 0.5] and "p1" not in agg
     assert agg["success_rate"] == 0.5
 
 
@@ -176,3 +176,19 @@ def test_unknown_task_and_bad_size_are_user_errors():
         kt.make_env(image_size=0)
     with pytest.raises(DynamoError, match="unknown task"):
         kt.make_env(tasks=("dishwasher",))
+
+
+def test_rendering_then_an_optimiser_does_not_crash():
+    """mesa's software GL and triton each load an LLVM: after a kitchen frame is rendered, the first optimiser torch
+    builds (it imports triton) used to segfault the process (collect, then pretrain, in one run). A fresh process,
+    so that nothing imported triton before."""
+    import subprocess
+    import sys
+
+    code = ("from dynamo.envs import kitchen as K\n"
+            "env = K.make_env(image_size=16); env.reset(seed=0)\n"
+            "import torch\n"
+            "torch.optim.AdamW([torch.nn.Parameter(torch.zeros(2))], lr=1e-3)\n"
+            "print('ok')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-500:]

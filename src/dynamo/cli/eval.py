@@ -64,7 +64,8 @@ def run(args) -> int:
         mark(args.video, "eval", mine)
     keys = [k for k in ("final_coverage_mean", "max_coverage_mean", "blocks_in_target_mean", "p1", "p2",
                         "tasks_completed_mean", "final_distance_mean", "success_rate") if k in s]
-    print(f"{args.env} / {name}: " + ", ".join(f"{k} {s[k]:.3f}" for k in keys)
+    hist = (", tasks 0-4: " + " ".join(f"{h:.2f}" for h in s["tasks_completed_hist"])) if "tasks_completed_hist" in s else ""
+    print(f"{args.env} / {name}: " + ", ".join(f"{k} {s[k]:.3f}" for k in keys) + hist
           + f" over {s['episodes']} episodes ({s['env_steps_per_s']:.0f} env steps/s)")
     if args.json:
         print_json(s)

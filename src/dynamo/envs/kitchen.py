@@ -62,6 +62,14 @@ _GL_CHOSEN = "MUJOCO_GL" in os.environ         # the user's choice wins
 _MUJOCO_EARLY = "mujoco" in sys.modules        # imported before us: its GL backend is already fixed
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+# mesa's software GL (llvmpipe) and triton each load their own LLVM: once a GL context has loaded mesa's, importing
+# triton -- which torch does when it builds its first optimiser -- segfaults. Loading triton first is safe.
+if importlib.util.find_spec("triton") is not None:
+    try:
+        import triton  # noqa: F401
+    except Exception:
+        pass
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -382,13 +390,13 @@ def episode_metrics(infos: list[dict]) -> dict:
 
 
 def aggregate_metrics(per_episode: list[dict]) -> dict:
-    """Mean completed tasks (0-4, the paper's number), the fraction with exactly k completed (``p0``..``p4``),
+    """Mean completed tasks (0-4, the paper's number), the fraction with exactly k completed (``tasks_completed_hist``,
+    k = 0..4; not named p1 / p2, which for Block Pushing mean "at least 1 / 2 blocks"),
     the fraction that completed all 4 planned tasks (``success_rate``) and the number of episodes."""
     n = len(per_episode)
     k = np.array([int(e["tasks_completed"]) for e in per_episode], dtype=np.int64)
     hist = [float((k == i).mean()) if n else 0.0 for i in range(N_EPISODE_TASKS + 1)]
     out = {"tasks_completed_mean": float(k.mean()) if n else 0.0}
-    out.update({f"p{i}": h for i, h in enumerate(hist)})
     out["tasks_completed_hist"] = hist
     out["success_rate"] = float(np.mean([bool(e["success"]) for e in per_episode])) if n else 0.0
     out["episodes"] = n
