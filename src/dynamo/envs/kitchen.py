@@ -58,17 +58,10 @@ import weakref
 from pathlib import Path
 from typing import ClassVar
 
-_GL_CHOSEN = "MUJOCO_GL" in os.environ         # the user's choice wins
-_MUJOCO_EARLY = "mujoco" in sys.modules        # imported before us: its GL backend is already fixed
-os.environ.setdefault("MUJOCO_GL", "egl")
+from dynamo.envs import gl
 
-# mesa's software GL (llvmpipe) and triton each load their own LLVM: once a GL context has loaded mesa's, importing
-# triton -- which torch does when it builds its first optimiser -- segfaults. Loading triton first is safe.
-if importlib.util.find_spec("triton") is not None:
-    try:
-        import triton  # noqa: F401
-    except Exception:
-        pass
+_MUJOCO_EARLY = "mujoco" in sys.modules        # imported before us: its GL backend is already fixed
+_GL_CHOSEN = gl.prepare()                      # MUJOCO_GL=egl unless the user chose; triton before mesa's LLVM
 
 import gymnasium as gym
 import numpy as np
