@@ -255,6 +255,17 @@ class EpisodeStore:
                 h.update(blob)
         return h.hexdigest()[:32]
 
+    def episode_tasks(self) -> np.ndarray | None:
+        """(E,) int64 task index of each episode (meta/episode_tasks, into attrs ``task_names`` /
+        ``task_instructions``), or None for a single-task store."""
+        meta = self.root["meta"]
+        if "episode_tasks" not in meta:
+            return None
+        x = np.asarray(meta["episode_tasks"][: self.n_episodes], dtype=np.int64)
+        if len(x) != self.n_episodes:
+            raise DynamoError(f"{self.path}/meta/episode_tasks: {len(x)} entries for {self.n_episodes} episodes")
+        return x
+
     def episode(self, e: int) -> dict:
         """Episode ``e``: frames (T, V, H, W, 3) uint8 and state / action (T, d) float32 (NaN / inf refused)."""
         s, t = int(self.episode_starts[e]), int(self.episode_ends[e])

@@ -44,7 +44,11 @@ REGISTRY: dict[str, EnvSpec] = {
     "blockpush": EnvSpec("blockpush", "dynamo.envs.blockpush", "two blocks, two targets, two views (pybullet)", 350, 2),
     "kitchen": EnvSpec("kitchen", "dynamo.envs.kitchen", "Franka Kitchen (mujoco): 4 of 7 appliance tasks per episode, "
                        "tasks completed (/4)", 400, 1),
+    "libero_goal": EnvSpec("libero_goal", "dynamo.envs.libero_goal", "LIBERO Goal (robosuite/mujoco): one scene, 10 goals, "
+                           "two cameras (agentview, wrist), goal-conditioned success", 300, 2),
 }
+# the pip extra that brings an env's simulator, where it is not named like the env
+EXTRA = {"libero_goal": "libero"}
 
 
 def get_spec(name: str) -> EnvSpec:
@@ -58,7 +62,8 @@ def env_module(name: str):
     try:
         return importlib.import_module(spec.module)
     except ImportError as e:
-        raise DynamoError(f"environment {name!r} needs extra packages ({e}); try: pip install 'dynamo[{name}]'") from None
+        extra = EXTRA.get(name, name)
+        raise DynamoError(f"environment {name!r} needs extra packages ({e}); try: pip install 'dynamo[{extra}]'") from None
 
 
 def make_env(name: str, **kwargs):

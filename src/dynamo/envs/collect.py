@@ -3,7 +3,10 @@
 Each env module's ``expert_episode`` runs its expert through the one episode loop
 (``dynamo.envs.episode.run_episode``, the loop evaluation uses too) and returns the stored arrays (frames,
 state, action: frame/state t is what action t was chosen from, plus the terminal frame its ``TERMINAL_ACTION``
-declares), ``success`` and ``metrics``. A candidate is kept when ``success`` is true.
+declares), ``success`` and ``metrics``, and optionally ``episode_meta`` ({key: scalar}, stored as meta/<key>: a
+multi-task env's ``episode_tasks``, the index of the episode's task in the module's ``TASK_NAMES`` /
+``TASK_INSTRUCTIONS``, which the store's attrs ``task_names`` / ``task_instructions`` list). A candidate is kept when
+``success`` is true.
 
 Seeds. Candidate episode ``i`` (i = 0, 1, 2, ...) of a collection with seed K runs the expert on env seed
 ``K * SEED_STRIDE + i``. Only successful episodes are kept: a failed candidate is dropped and the next
@@ -77,6 +80,9 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
     attrs = dataset_attrs(env_name, image_size, seed)
     if getattr(module, "STATE_NAMES", None):
         attrs["state_names"] = list(module.STATE_NAMES)
+    if getattr(module, "TASK_INSTRUCTIONS", None):        # multi-task envs: meta/episode_tasks indexes these
+        attrs["task_names"] = list(module.TASK_NAMES)
+        attrs["task_instructions"] = list(module.TASK_INSTRUCTIONS)
     if out.exists():
         _check_existing(out, attrs)
         store = EpisodeStore(out)
@@ -105,7 +111,7 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
                 continue
             bar.set_postfix(failed=failed, tried=tried, refresh=False)
             writer.add_episode(frames=ep["frames"], state=ep.get("state"), action=ep.get("action"),
-                               episode_meta={"episode_seeds": np.int64(ep_seed)})   # one atomic step
+                               episode_meta={"episode_seeds": np.int64(ep_seed), **ep.get("episode_meta", {})})
             bar.update(1)
             if on_episode is not None:
                 on_episode(writer.n_episodes, ep)

@@ -13,6 +13,12 @@ Seeds: episode i of an evaluation with seed S runs env seed ``EVAL_SEED_BASE + S
 (10**9 + ...), disjoint from the collector's training seeds ``K * SEED_STRIDE + i`` (see dynamo.envs.collect).
 Before each episode the env's action space is seeded with the episode seed (random policies use it).
 
+Goals. A goal-conditioned policy (its config's ``goal_conditioned``; it has ``set_goal(obs)``) is evaluated on an
+env whose module gives goal observations: before episode i, ``goal_observation(env, seed)`` returns the last
+observation of a scripted demonstration of that episode's goal from a seed no training or evaluation episode uses
+(LIBERO Goal: the same goal, ``seed + GOAL_SEED_OFFSET``), and the policy's ``set_goal`` gets it. The goal image so
+comes from a demonstration the policy was not trained on, as in the paper's goal-conditioned evaluation.
+
 Metrics come from the env module: ``episode_metrics(infos)`` per episode (Push-T: final / max coverage,
 success) and ``aggregate_metrics`` for the summary (Push-T: final_coverage_mean, the paper's number,
 max_coverage_mean, success_rate, episodes).
@@ -82,6 +88,11 @@ def _init_worker(env_name: str, policy_factory: Callable, image_size: int, max_s
     policy = policy_factory()
     if hasattr(policy, "bind_env"):
         policy.bind_env(env)
+    if video_dir is None and hasattr(env, "render_pixels") and getattr(policy, "encoder", False) is None:
+        env.render_pixels = False   # a policy on the state (no encoder) needs no pixels: do not render them
+    if goal_conditioned(policy) and not hasattr(envs.env_module(env_name), "goal_observation"):
+        raise DynamoError(f"the policy is goal-conditioned, but {env_name!r} has no goals to give it "
+                          "(goal-conditioned evaluation: libero_goal)")
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
     _WORKER.update(env=env, policy=policy, env_name=env_name, max_steps=max_steps, video_dir=video_dir, fps=fps)
@@ -92,9 +103,14 @@ def _run_indexed(job: tuple[int, int, bool]) -> dict:
     i, seed, record = job
     w = _WORKER
     t0 = time.perf_counter()
+    goal = {}
+    if goal_conditioned(w["policy"]):
+        goal_obs, goal_seed = envs.env_module(w["env_name"]).goal_observation(w["env"], seed)
+        w["policy"].set_goal(goal_obs)
+        goal = {"goal_seed": int(goal_seed)}
     run = run_episode(w["env"], w["policy"], seed, w["max_steps"], record=record)   # no terminal frame: evaluation
     ep = {"index": i, "seed": int(seed), "steps": len(run["infos"]), **envs.episode_metrics(w["env_name"], run["infos"]),
-          "seconds": round(time.perf_counter() - t0, 3)}
+          **goal, "seconds": round(time.perf_counter() - t0, 3)}
     if record:
         from dynamo.eval.video import write_video
 
@@ -102,6 +118,12 @@ def _run_indexed(job: tuple[int, int, bool]) -> dict:
         path = write_video(Path(w["video_dir"]) / f"episode_{i:03d}_seed{seed}.mp4", frames, fps=w["fps"])
         ep["video"] = str(path)
     return ep
+
+
+def goal_conditioned(policy) -> bool:
+    """Whether a policy wants a goal observation before each episode (a loaded policy's config says so)."""
+    config = getattr(getattr(policy, "model", None), "config", None)
+    return bool(getattr(config, "goal_conditioned", False)) and hasattr(policy, "set_goal")
 
 
 def evaluate(env_name: str, policy_factory: Callable, episodes: int, seed: int = 0, workers: int = 1,
