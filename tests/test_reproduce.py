@@ -249,3 +249,17 @@ def test_a_failed_stage_marks_its_dependants_and_the_run_goes_on(tmp_path):
     assert "Traceback" in (tmp_path / "errors.log").read_text() and lines[1] == "[reproduce] bad: failed: ValueError: no such thing"
     r.run()                                   # the finished stage is cached, the failed one is tried again
     assert [s["status"] for s in _stage_log(tmp_path)] == ["failed", "ran", "failed", "cached"]
+
+
+def test_libero_goal_is_a_column_at_both_scales_with_goal_conditioned_policies():
+    assert R.TABLES[1].paper["dynamo"]["libero_goal"] == 0.93 and R.TABLES[1].paper["byol"]["libero_goal"] == 0.28
+    assert R.TABLES[5].paper["no_stopgrad"]["libero_goal"] == 0
+    for scale, px, eps in (("mini", 64, 100), ("paper", 224, 500)):
+        b = R.budget(scale)
+        assert b["image_size"]["libero_goal"] == px and b["episodes"]["libero_goal"] == eps
+        cfg, window = R.pretrain_config(R.REPS["dynamo"], "libero_goal", 0, b, n_views=2, action_dim=7)
+        assert cfg.schedule == "constant" and cfg.z_dim == 32 and cfg.obs_context == 5    # the paper's LIBERO preset
+        o = R.policy_overrides(b, b["policy"], "libero_goal", 0, True)
+        assert o["goal_conditioned"] is True and o["proprio_dims"] == 16
+    assert "goal_conditioned" not in R.policy_overrides(R.budget("mini"), "mlp", "pusht", 0, False)
+    assert R.ENV_METRIC["libero_goal"] == "success_rate" and R.PAPER_POLICY_PRESET["libero_goal"] == "libero"

@@ -13,7 +13,7 @@ def add_parser(sub):
     p.add_argument("--scale", default="mini", choices=["mini", "paper"],
                    help="mini: a 2-core CPU (budgets in dynamo.experiments.tables.MINI_BUDGETS); "
                         "paper: the paper's settings (GPU)")
-    p.add_argument("--envs", default=None, help="comma list of pusht, toy, blockpush, kitchen (default: pusht; Table 5: toy)")
+    p.add_argument("--envs", default=None, help="comma list of pusht, toy, blockpush, kitchen, libero_goal (default: pusht; Table 5: toy)")
     p.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 (pretraining, policy and evaluation seed)")
     p.add_argument("--out", required=True, help="report folder (the cache lives here too)")
     p.add_argument("--policy", default=None,

@@ -42,21 +42,25 @@ from dynamo.errors import DynamoError
 # arm the agent's own link, moved by the actions (the paper's premise, as in Block Pushing; the quickstart's world)
 TOY_WORLDS = ("toy", "toy_robot")
 ENV_METRIC = {"pusht": "final_coverage_mean", "blockpush": "blocks_in_target_mean", "kitchen": "tasks_completed_mean",
-              **{w: "success_rate" for w in TOY_WORLDS}}
+              "libero_goal": "success_rate", **{w: "success_rate" for w in TOY_WORLDS}}
 METRIC_LABEL = {"pusht": "final coverage (/1)", "blockpush": "blocks in target (/2)",
-                "kitchen": "tasks completed (/4)", **{w: "success rate (/1)" for w in TOY_WORLDS}}
-PRETRAIN_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "kitchen": "kitchen", **{w: "toy" for w in TOY_WORLDS}}
+                "kitchen": "tasks completed (/4)", "libero_goal": "success rate (/1)", **{w: "success rate (/1)" for w in TOY_WORLDS}}
+PRETRAIN_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "kitchen": "kitchen", "libero_goal": "libero", **{w: "toy" for w in TOY_WORLDS}}
 # policy hyperparameter rows (each policy's PRESETS): "pusht" is the CPU budget a new user gets by default,
 # "pusht-paper" the paper's Tables 11-13 (what --scale paper runs)
-POLICY_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "kitchen": None, **{w: None for w in TOY_WORLDS}}
-PAPER_POLICY_PRESET = dict(POLICY_PRESET, pusht="pusht-paper", kitchen="kitchen")   # kitchen: VQ-BeT's Table 11 row
-ACTION_DIM = {"pusht": 2, "blockpush": 2, "kitchen": 9, **{w: 2 for w in TOY_WORLDS}}
-# proprioception: the first state dims (agent / effector x, y; the Franka's 7 joints and 2 fingers)
-PROPRIO_DIMS = {"pusht": 2, "blockpush": 2, "kitchen": 9, **{w: 2 for w in TOY_WORLDS}}
+POLICY_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "kitchen": None, "libero_goal": None, **{w: None for w in TOY_WORLDS}}
+PAPER_POLICY_PRESET = dict(POLICY_PRESET, pusht="pusht-paper", kitchen="kitchen", libero_goal="libero")  # Table 11 rows
+ACTION_DIM = {"pusht": 2, "blockpush": 2, "kitchen": 9, "libero_goal": 7, **{w: 2 for w in TOY_WORLDS}}
+# proprioception: the first state dims (agent / effector x, y; the Franka's 7 joints and 2 fingers; LIBERO: the
+# end-effector pose, fingers and joints)
+PROPRIO_DIMS = {"pusht": 2, "blockpush": 2, "kitchen": 9, "libero_goal": 16, **{w: 2 for w in TOY_WORLDS}}
 BLOCK_DIMS = {"pusht": [2, 3], "blockpush": [2, 3, 5, 6],                    # state dims of the task's object(s):
               "kitchen": list(range(9, 26)),                                 # kitchen: the appliances' joints, kettle x y z
+              "libero_goal": list(range(16, 48)),                            # LIBERO: the 4 objects' poses, drawers, knob
               **{w: [2, 3] for w in TOY_WORLDS}}
-PAPER_ENVS = {"kitchen": "Franka Kitchen", "blockpush": "Block Pushing", "pusht": "Push-T", "libero": "LIBERO Goal"}
+# multi-goal envs: their policies are goal-conditioned (the goal: a demonstration's last frame) and evaluated per goal
+GOAL_CONDITIONED = ("libero_goal",)
+PAPER_ENVS = {"kitchen": "Franka Kitchen", "blockpush": "Block Pushing", "pusht": "Push-T", "libero_goal": "LIBERO Goal"}
 
 WEIGHTS = ("imagenet", "r3m", "vc1", "mvp")   # pretrained rows (dynamo.encoders.pretrained.PUBLISHED: where each file is)
 
@@ -131,7 +135,7 @@ def _cols(keys, *rows):
     return {r[0]: {k: v for k, v in zip(keys, r[1:]) if v is not None} for r in rows}
 
 
-_ENV4 = ("kitchen", "blockpush", "pusht", "libero")
+_ENV4 = ("kitchen", "blockpush", "pusht", "libero_goal")
 TABLES: dict[int, Table] = {
     1: Table(1, "Downstream policy performance on frozen representations", _T1_ROWS, "envs", _cols(
         _ENV4,
@@ -173,8 +177,9 @@ def get_table(number: int) -> Table:
 # ---- budgets --------------------------------------------------------------------------------------------------
 # --scale mini: a 2-core CPU (the calibration is in the module doc).
 MINI_BUDGETS: dict = {
-    "image_size": {"pusht": 64, "toy": 64, "toy_robot": 64, "blockpush": 96, "kitchen": 64},     # px, square
-    "episodes": {"pusht": 100, "toy": 120, "toy_robot": 120, "blockpush": 100, "kitchen": 100},  # expert demos (seed 0)
+    "image_size": {"pusht": 64, "toy": 64, "toy_robot": 64, "blockpush": 96, "kitchen": 64, "libero_goal": 64},  # px
+    "episodes": {"pusht": 100, "toy": 120, "toy_robot": 120, "blockpush": 100, "kitchen": 100,  # expert demos (seed 0)
+                 "libero_goal": 100},                                                          # (10 per goal)
     "pretrain_images": 18_000,     # encoder images seen per method = steps x batch x window x views
     "frames_per_step": 60,         # batch = frames_per_step // (window x views)  (DynaMo 12 x 5 -> 300 steps)
     "ckpt_every": 100,             # pretraining checkpoints (a killed run resumes from the last one)
@@ -190,7 +195,7 @@ MINI_BUDGETS: dict = {
         "diffusion": dict(steps=3000, n_layer=4, n_emb=128, lr=1e-3),
         "knn": dict(),
     },
-    "eval_episodes": {"pusht": 10, "toy": 20, "toy_robot": 20, "blockpush": 10, "kitchen": 10},
+    "eval_episodes": {"pusht": 10, "toy": 20, "toy_robot": 20, "blockpush": 10, "kitchen": 10, "libero_goal": 20},
     "eval_workers": 2,
     "eval_max_steps": None,        # None: the env's own step limit (Push-T 300, toy 80, blockpush 350)
     "eval_device": "cpu",          # rollout workers' encoder device ("auto": the run's --device)
@@ -198,8 +203,8 @@ MINI_BUDGETS: dict = {
 
 # --scale paper: the paper's settings, for a GPU (appendix B: Tables 7-13; 100 rollouts per evaluation).
 PAPER_BUDGETS: dict = {
-    "image_size": {"pusht": 224, "toy": 224, "toy_robot": 224, "blockpush": 224, "kitchen": 224},
-    "episodes": {"pusht": 206, "toy": 1000, "toy_robot": 1000, "blockpush": 1000, "kitchen": 566},
+    "image_size": {"pusht": 224, "toy": 224, "toy_robot": 224, "blockpush": 224, "kitchen": 224, "libero_goal": 224},
+    "episodes": {"pusht": 206, "toy": 1000, "toy_robot": 1000, "blockpush": 1000, "kitchen": 566, "libero_goal": 500},
     "pretrain_images": None,       # None: epochs from the preset (DynaMo 40) and each method's DEFAULTS (200 / 400)
     "frames_per_step": None,
     "ckpt_every": 500,
@@ -211,6 +216,7 @@ PAPER_BUDGETS: dict = {
     "policy_preset": PAPER_POLICY_PRESET,
     "policy_overrides": {
         "vqbet": {"pusht": dict(epochs=5000), "blockpush": dict(epochs=300), "kitchen": dict(epochs=1000),
+                  "libero_goal": dict(epochs=1000),
                   "toy": dict(epochs=300), "toy_robot": dict(epochs=300)},
         "diffusion": {"pusht": dict(epochs=2000), "blockpush": dict(epochs=2000), "toy": dict(epochs=2000),
                       "toy_robot": dict(epochs=2000)},
@@ -218,7 +224,7 @@ PAPER_BUDGETS: dict = {
                 "toy_robot": dict(epochs=2000)},
         "knn": {},
     },
-    "eval_episodes": {"pusht": 100, "toy": 100, "toy_robot": 100, "blockpush": 100, "kitchen": 100},
+    "eval_episodes": {"pusht": 100, "toy": 100, "toy_robot": 100, "blockpush": 100, "kitchen": 100, "libero_goal": 100},
     "eval_workers": 8,
     "eval_max_steps": None,
     "eval_device": "auto",
@@ -380,6 +386,8 @@ def policy_overrides(b: dict, policy: str, env: str, seed: int, proprio: bool) -
     if o and all(isinstance(v, dict) for v in o.values()):   # per-env entries (paper scale)
         o = dict(o.get(env, {}))
     o["seed"] = int(seed)
+    if env in GOAL_CONDITIONED:
+        o["goal_conditioned"] = True
     if proprio:
         o["proprio_dims"] = PROPRIO_DIMS[env]
     return o
