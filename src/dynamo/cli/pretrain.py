@@ -7,6 +7,7 @@ the run (and of what its checkpoint leaves), writing nothing.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 
@@ -76,6 +77,8 @@ def run(args) -> int:
     with claim_run(out, args.data, args.init, resume=args.resume, overwrite=args.overwrite):
         last = pretrain(cfg, args.data, out, resume=args.resume, device=args.device, progress=not args.no_progress,
                         max_seconds=args.time_limit)
+    if int(os.environ.get("RANK", 0)) != 0:  # under torchrun only rank 0 reports: two ranks' lines would interleave
+        return 0
     if last["finished"]:
         print(f"encoder written to {out}/encoder.safetensors (step {last['step']}, loss {last.get('loss', float('nan')):.4f}, "
               f"embed std {last.get('embed_std', float('nan')):.3f})")

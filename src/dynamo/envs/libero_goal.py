@@ -249,6 +249,12 @@ class LiberoGoalEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        if getattr(self, "control", None) is not None:  # robosuite's own env: free its sim before exit
+            try:
+                self.control.close()
+            except Exception:  # robosuite tears down GL contexts it never made (no offscreen renderer)
+                pass
+            self.control = None
 
 
 # ---- dynamo's env-module contract ----------------------------------------------------------------
