@@ -82,7 +82,13 @@ def _features(cams, da, ds, fps, image_dtype, sizes=None):
     return f
 
 
-def _rows_table(ep, e, start_index, cams, image_dtype):
+def _task_list(tasks, n):
+    """Per-episode task strings (default: every episode "push") and the unique ones in order of first use."""
+    per = list(tasks) if tasks is not None else ["push"] * n
+    return per, list(dict.fromkeys(per))
+
+
+def _rows_table(ep, e, start_index, cams, image_dtype, task_index=0):
     import pyarrow as pa
 
     T, da = ep["action"].shape
@@ -94,7 +100,7 @@ def _rows_table(ep, e, start_index, cams, image_dtype):
         "frame_index": pa.array(np.arange(T, dtype=np.int64)),
         "episode_index": pa.array(np.full(T, e, dtype=np.int64)),
         "index": pa.array(np.arange(start_index, start_index + T, dtype=np.int64)),
-        "task_index": pa.array(np.zeros(T, dtype=np.int64)),
+        "task_index": pa.array(np.full(T, task_index, dtype=np.int64)),
     }
     if image_dtype == "image":  # HF datasets Image feature: struct {bytes, path}
         for v, c in enumerate(cams):
@@ -112,9 +118,11 @@ def view(ep: dict, v: int) -> np.ndarray:
     return ep["views"][v] if "views" in ep else ep["frames"][:, v]
 
 
-def make_lerobot_v21(root, lengths=(12, 9, 15), image_dtype="video", seed=0, codec="libx264", sizes=None) -> list[dict]:
+def make_lerobot_v21(root, lengths=(12, 9, 15), image_dtype="video", seed=0, codec="libx264", sizes=None,
+                     tasks=None) -> list[dict]:
     """LeRobot v2.1: data/chunk-000/episode_000000.parquet, videos/chunk-000/<key>/episode_000000.mp4.
-    ``sizes`` [(h, w) per camera]: cameras of different sizes (each episode then has "views", not "frames")."""
+    ``sizes`` [(h, w) per camera]: cameras of different sizes (each episode then has "views", not "frames").
+    ``tasks``: each episode's task string (default "push" for all), in meta/tasks.jsonl, episodes.jsonl, task_index."""
     import pyarrow.parquet as pq
 
     root = Path(root)
@@ -133,14 +141,18 @@ def make_lerobot_v21(root, lengths=(12, 9, 15), image_dtype="video", seed=0, cod
     }
     (root / "meta").mkdir(parents=True)
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
-    (root / "meta" / "tasks.jsonl").write_text(json.dumps({"task_index": 0, "task": "push"}) + "\n")
+    per, uniq = _task_list(tasks, len(eps))
+    info["total_tasks"] = len(uniq)
+    (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+    (root / "meta" / "tasks.jsonl").write_text("".join(json.dumps({"task_index": i, "task": t}) + "\n"
+                                                       for i, t in enumerate(uniq)))
     (root / "meta" / "episodes.jsonl").write_text(
-        "".join(json.dumps({"episode_index": e, "tasks": ["push"], "length": int(T)}) + "\n" for e, T in enumerate(lengths)))
+        "".join(json.dumps({"episode_index": e, "tasks": [per[e]], "length": int(T)}) + "\n" for e, T in enumerate(lengths)))
     index = 0
     for e, ep in enumerate(eps):
         p = root / info["data_path"].format(episode_chunk=0, episode_index=e)
         p.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(_rows_table(ep, e, index, CAMS, image_dtype), p)
+        pq.write_table(_rows_table(ep, e, index, CAMS, image_dtype, uniq.index(per[e])), p)
         index += len(ep["action"])
         if image_dtype == "video":
             for v, c in enumerate(CAMS):
@@ -149,9 +161,10 @@ def make_lerobot_v21(root, lengths=(12, 9, 15), image_dtype="video", seed=0, cod
 
 
 def make_lerobot_v30(root, lengths=(12, 9, 15), files=((0, 1), (2,)), image_dtype="video", seed=1,
-                     codec="libx264") -> list[dict]:
+                     codec="libx264", tasks=None, episode_tasks=True) -> list[dict]:
     """LeRobot v3.0: episodes packed into data/chunk-000/file-<k>.parquet and videos/<key>/chunk-000/file-<k>.mp4,
-    ``files`` lists which episodes share a file; offsets in meta/episodes/chunk-000/file-000.parquet."""
+    ``files`` lists which episodes share a file; offsets in meta/episodes/chunk-000/file-000.parquet. ``tasks``: each
+    episode's task (meta/tasks.parquet + task_index; in meta/episodes' ``tasks`` too unless not ``episode_tasks``)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -167,7 +180,8 @@ def make_lerobot_v30(root, lengths=(12, 9, 15), files=((0, 1), (2,)), image_dtyp
     }
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
-    pq.write_table(pa.table({"task_index": [0], "task": ["push"]}), root / "meta" / "tasks.parquet")
+    per, uniq = _task_list(tasks, len(eps))
+    pq.write_table(pa.table({"task_index": list(range(len(uniq))), "task": uniq}), root / "meta" / "tasks.parquet")
     meta = []
     index = 0
     starts = np.concatenate([[0], np.cumsum(lengths)])
@@ -176,8 +190,8 @@ def make_lerobot_v30(root, lengths=(12, 9, 15), files=((0, 1), (2,)), image_dtyp
         for e in members:
             ep = eps[e]
             T = len(ep["action"])
-            tables.append(_rows_table(ep, e, int(starts[e]), CAMS, image_dtype))
-            row = {"episode_index": e, "tasks": ["push"], "length": T, "data/chunk_index": 0, "data/file_index": k,
+            tables.append(_rows_table(ep, e, int(starts[e]), CAMS, image_dtype, uniq.index(per[e])))
+            row = {"episode_index": e, "tasks": [per[e]], "length": T, "data/chunk_index": 0, "data/file_index": k,
                    "dataset_from_index": int(starts[e]), "dataset_to_index": int(starts[e] + T),
                    "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
             if image_dtype == "video":
@@ -185,6 +199,8 @@ def make_lerobot_v30(root, lengths=(12, 9, 15), files=((0, 1), (2,)), image_dtyp
                     row.update({f"videos/{c}/chunk_index": 0, f"videos/{c}/file_index": k,
                                 f"videos/{c}/from_timestamp": t0, f"videos/{c}/to_timestamp": t0 + T / FPS})
             row["stats/action/mean"] = [float(x) for x in ep["action"].mean(0)]
+            if not episode_tasks:
+                del row["tasks"]
             meta.append(row)
             t0 += T / FPS
         p = root / info["data_path"].format(chunk_index=0, file_index=k)

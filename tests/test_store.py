@@ -72,7 +72,11 @@ def test_bad_inputs(tmp_path):
         EpisodeStore(tmp_path / "missing")
     (tmp_path / "corrupt").mkdir()
     (tmp_path / "corrupt" / ".zgroup").write_text("{not json")
-    with pytest.raises(DynamoError, match="not a readable episode store"):
+    with pytest.raises(DynamoError, match=r"corrupt/\.zgroup: not JSON"):     # the file named (issue 23)
+        EpisodeStore(tmp_path / "corrupt")
+    (tmp_path / "corrupt" / ".zgroup").write_text('{"zarr_format": 2}')
+    (tmp_path / "corrupt" / "data").mkdir()
+    with pytest.raises(DynamoError, match="no data"):
         EpisodeStore(tmp_path / "corrupt")
     w = EpisodeWriter(tmp_path / "x")
     with pytest.raises(DynamoError, match=r"\(T, V, H, W, 3\) uint8"):

@@ -21,7 +21,7 @@ import torch
 
 from dynamo.errors import DynamoError
 from dynamo.settings import one_line
-from dynamo.utils import write_json
+from dynamo.utils import save_tensors, write_json, write_text
 
 
 def _flatten_optim(opt: torch.optim.Optimizer) -> tuple[dict, dict]:
@@ -46,22 +46,26 @@ def _unflatten_optim(tensors: dict, meta: dict) -> dict:
 
 
 def save_checkpoint(run: Path, step: int, model: torch.nn.Module, opt, extra: dict, keep: int = 2) -> Path:
-    from safetensors.torch import save_file
-
     ckdir = run / "ckpt"
     final = ckdir / f"step-{step:07d}"
     tmp = ckdir / f".step-{step:07d}.tmp"
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
-    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp / "model.safetensors"))
-    otensors, ometa = _flatten_optim(opt)
-    save_file(otensors, str(tmp / "optim.safetensors"))
-    rng = {"torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        rng["cuda"] = torch.cuda.get_rng_state()
-    save_file(rng, str(tmp / "rng.safetensors"))
-    (tmp / "state.json").write_text(json.dumps({"step": step, "optim": ometa, **extra}, default=float))
+    try:
+        save_tensors(tmp / "model.safetensors", {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()})
+        otensors, ometa = _flatten_optim(opt)
+        save_tensors(tmp / "optim.safetensors", otensors)
+        rng = {"torch": torch.get_rng_state()}
+        if torch.cuda.is_available():
+            rng["cuda"] = torch.cuda.get_rng_state()
+        save_tensors(tmp / "rng.safetensors", rng)
+        write_text(tmp / "state.json", json.dumps({"step": step, "optim": ometa, **extra}, default=float))
+    except BaseException as e:         # a full disk, a kill: no half checkpoint is left behind
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(e, OSError) and e.errno is not None and e.filename is not None:
+            raise OSError(e.errno, e.strerror, str(final / Path(e.filename).name)) from None   # the name it keeps
+        raise
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
@@ -101,26 +105,75 @@ def read_latest(run: Path) -> dict | None:
     return d
 
 
-def load_checkpoint(run: Path, model: torch.nn.Module, opt) -> dict:
+class _Corrupt(Exception):
+    """What is wrong with one file of a checkpoint (becomes the "corrupt checkpoint" DynamoError)."""
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def check_state(state, latest: dict, total: int | None = None) -> dict:
+    """``state.json`` of a checkpoint, checked: a JSON object with an integer ``step`` in [0, total], the step that
+    ckpt/LATEST names, and the optimiser's ``optim`` object; else :class:`_Corrupt` saying which field."""
+    if not isinstance(state, dict):
+        raise _Corrupt(f"state.json is {type(state).__name__}, not a JSON object")
+    step = state.get("step")
+    if not _is_int(step):
+        raise _Corrupt("state.json has no integer step" if step is None else f"state.json: step {step!r} is not an integer")
+    if step < 0:
+        raise _Corrupt(f"state.json: step {step} is negative")
+    if step != latest["step"]:
+        raise _Corrupt(f"state.json: step {step} is not the step {latest['step']} that ckpt/LATEST names")
+    if total is not None and step > total:
+        raise _Corrupt(f"state.json: step {step} is past the run's {total} steps")
+    if not isinstance(state.get("optim"), dict) or not isinstance(state["optim"].get("state"), dict):
+        raise _Corrupt("state.json has no optimiser state (optim)")
+    return state
+
+
+def check_rng(rng: dict) -> dict:
+    """``rng.safetensors``: a torch generator state (uint8 vector), and a CUDA one where saved."""
+    for k in ("torch", "cuda"):
+        t = rng.get(k)
+        if t is None and k == "cuda":
+            continue
+        if t is None:
+            raise _Corrupt("rng.safetensors has no torch generator state")
+        if t.dtype != torch.uint8 or t.ndim != 1 or t.numel() == 0:
+            raise _Corrupt(f"rng.safetensors: {k} is {tuple(t.shape)} {t.dtype}, not a generator state (uint8 vector)")
+    return rng
+
+
+def load_checkpoint(run: Path, model: torch.nn.Module, opt, total: int | None = None) -> dict:
+    """Restore model, optimiser and RNG states from ``run``'s latest checkpoint; returns its state.json. Every file
+    is checked first (``total``: the run's steps, which the checkpoint's step may not pass); anything wrong is a
+    one-line "corrupt checkpoint" DynamoError naming the checkpoint and the field."""
     from safetensors.torch import load_file
 
     latest = read_latest(run)
     if latest is None:
         raise DynamoError(f"{run}: nothing to resume (no ckpt/LATEST)")
     d = run / "ckpt" / latest["dir"]
+    cpu_rng = torch.get_rng_state()
     try:
+        try:
+            state = json.loads((d / "state.json").read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise _Corrupt(f"state.json is not JSON ({one_line(e)})") from None
+        check_state(state, latest, total)
+        rng = check_rng(load_file(str(d / "rng.safetensors")))
         model.load_state_dict(load_file(str(d / "model.safetensors")))
-        state = json.loads((d / "state.json").read_text())
         opt.load_state_dict(_unflatten_optim(load_file(str(d / "optim.safetensors")), state["optim"]))
         _match_param_layout(opt)
-        rng = load_file(str(d / "rng.safetensors"))
+        torch.set_rng_state(rng["torch"])
+        if "cuda" in rng and torch.cuda.is_available():
+            torch.cuda.set_rng_state(rng["cuda"])
     except DynamoError:
         raise
     except Exception as e:
+        torch.set_rng_state(cpu_rng)
         raise DynamoError(f"{d}: corrupt checkpoint ({one_line(e)})") from None
-    torch.set_rng_state(rng["torch"])
-    if "cuda" in rng and torch.cuda.is_available():
-        torch.cuda.set_rng_state(rng["cuda"])
     return state
 
 

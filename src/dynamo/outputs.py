@@ -15,6 +15,11 @@ Every refusal is a one-line :class:`dynamo.DynamoError` naming the path.
     check_output(out, verb=...)        check only (the folder is made at the end by place_outputs / mark)
     place_outputs(tmp, out, verb)      move a finished folder's entries into ``out``, replacing only the verb's own
     check_file_output(out, verb=...)   the same rule for a verb whose output is one file
+
+One writer at a time. The checks take the output's lock (:func:`acquire`: ``fcntl.flock`` on ``.NAME.lock`` beside
+it, held by the live process, so a killed one holds nothing); a second writer of the same output, in another
+process, is refused with one line naming the first one's pid. The command line releases its locks when the verb
+ends (:func:`release_locks`); the library's writers hold theirs while they run (:func:`output_lock`).
 """
 
 from __future__ import annotations
@@ -26,8 +31,114 @@ import shutil
 from pathlib import Path
 
 from dynamo.errors import DynamoError
+from dynamo.utils import temp_sibling
 
 MARKER = ".dynamo-output.json"
+
+_HELD: dict = {}     # lock key -> (fd, lock file, folders made for it)
+
+
+def _lock_key(out) -> str:
+    out = Path(os.path.abspath(str(out)))
+    return os.path.join(os.path.realpath(out.parent), out.name)
+
+
+def lock_path(out) -> Path:
+    """The lock file of the output ``out``: ``.NAME.lock`` beside it (within the file-name limit)."""
+    from dynamo.utils import sibling
+
+    return sibling(Path(_lock_key(out)), ".", ".lock")
+
+
+def _holder(path: Path) -> str:
+    try:
+        d = json.loads(path.read_text())
+        return f"dynamo {d['verb']} (pid {int(d['pid'])})"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "another dynamo process"
+
+
+def acquire(out, verb: str, name: str = "--out") -> bool:
+    """Take the lock of the output ``out`` for this process; True when this call took it (False: this process
+    holds it already, or the location cannot be written, where nothing will be written either). Another live
+    process holding it is a DynamoError naming it. The lock stays until :func:`release` / :func:`release_locks`."""
+    try:
+        import fcntl
+    except ImportError:                    # not POSIX: no lock
+        return False
+    key = _lock_key(out)
+    if key in _HELD or int(os.environ.get("RANK", "0") or 0) != 0:   # under torchrun rank 0 holds it for all
+        return False
+    path = lock_path(out)
+    made = []
+    d = path.parent
+    while not d.exists() and d != d.parent:
+        made.append(d)
+        d = d.parent
+    try:
+        for m in reversed(made):
+            m.mkdir()
+        while True:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                _remove_dirs(made)
+                raise DynamoError(f"{name} {out} is being written by {_holder(path)} now; wait for it to finish or "
+                                  "choose another path") from None
+            try:
+                same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)                   # its holder removed it as we opened it: take the new one
+        try:                               # who holds it, for the refusal's message (a full disk: unsaid)
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps({"verb": verb, "pid": os.getpid()}).encode())
+        except OSError:
+            pass
+    except OSError:
+        _remove_dirs(made)                 # an unwritable location: nothing can be written there, no lock needed
+        return False
+    _HELD[key] = (fd, path, made)
+    return True
+
+
+def _remove_dirs(made) -> None:
+    for m in made:                         # deepest first; only those left empty
+        with contextlib.suppress(OSError):
+            m.rmdir()
+
+
+def release(out) -> None:
+    """Release this process's lock of ``out`` (its lock file goes; folders made only for it too)."""
+    held = _HELD.pop(_lock_key(out), None)
+    if held is None:
+        return
+    fd, path, made = held
+    with contextlib.suppress(OSError):
+        path.unlink()                      # while still holding it: a waiter that opened it retries
+    os.close(fd)
+    _remove_dirs(made)
+
+
+def release_locks() -> None:
+    """Release every output lock this process holds (the command line, when a verb ends)."""
+    for key in list(_HELD):
+        release(key)
+
+
+@contextlib.contextmanager
+def output_lock(out, verb: str, name: str = "--out"):
+    """Hold the lock of ``out`` for the block (unless this process holds it already, as the command line does)."""
+    took = acquire(out, verb, name)
+    try:
+        yield
+    finally:
+        if took:
+            release(out)
 
 
 def read_marker(folder) -> dict | None:
@@ -82,8 +193,10 @@ def check_inputs(out, inputs=(), name: str = "--out") -> None:
 
 
 def check_output(out, *, verb: str, inputs=(), overwrite: bool = False, resume: bool = False,
-                 whole: bool = False, name: str = "--out") -> str:
+                 whole: bool = False, name: str = "--out", lock: bool = True) -> str:
     """Apply the rule to the folder ``out`` before any work; returns "new", "empty" or "own" (or raises).
+
+    ``lock``: take the output's lock (:func:`acquire`; a dry run that writes nothing does not).
 
     ``resume``: the verb continues its own earlier output (a marked folder is then accepted without --overwrite).
     ``whole``: the verb replaces the folder as a whole (an episode store): a marked folder holding entries the
@@ -91,6 +204,8 @@ def check_output(out, *, verb: str, inputs=(), overwrite: bool = False, resume: 
     """
     out = Path(out)
     check_inputs(out, inputs, name)
+    if lock:
+        acquire(out, verb, name)
     if not out.exists() and not out.is_symlink():
         return "new"
     if not out.is_dir():
@@ -133,10 +248,14 @@ def claim_output(out, *, verb: str, inputs=(), overwrite: bool = False, resume: 
         remove_own(out, sorted(own_entries(out)))
         mark(out, verb)
     if state != "own":
+        made = not out.exists()
         try:
             out.mkdir(parents=True, exist_ok=True)
             mark(out, verb)
         except OSError as e:
+            if made:                       # a full disk: the folder made a moment ago goes again
+                with contextlib.suppress(OSError):
+                    out.rmdir()
             raise DynamoError(f"{name} {out}: cannot be written ({e.strerror or e})") from None
     return out
 
@@ -194,7 +313,7 @@ def place_outputs(tmp, out, verb: str) -> None:
     for n in sorted(new):
         src, dst = tmp / n, out / n
         if dst.is_dir() and not dst.is_symlink():
-            trash = out / f".{n}.old{os.getpid()}"
+            trash = temp_sibling(dst, ".old")
             os.replace(dst, trash)
             os.replace(src, dst)
             shutil.rmtree(trash)
@@ -211,7 +330,7 @@ def building(out, verb: str):
     into ``out``, on failure the folder goes and ``out`` is untouched."""
     out = Path(out)
     check_output(out, verb=verb, overwrite=True)
-    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")
+    tmp = temp_sibling(out)          # the temporaries of killed runs go first
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         if tmp.exists():
@@ -233,6 +352,7 @@ def check_file_output(out, *, verb: str, inputs=(), overwrite: bool = False, is_
     must be the verb's own (``is_own(path)`` says so); a folder there, or a file inside an input, is refused."""
     out = Path(out)
     check_inputs(out, inputs, name)
+    acquire(out, verb, name)
     if not out.exists() and not out.is_symlink():
         return
     if out.is_dir():

@@ -292,7 +292,7 @@ class Trainer:
                 raise DynamoError(f"{self.run}: already holds a run (use --resume to continue it, or another --out)")
             write_json(cfg_path, meta)
         if resume and latest is not None:
-            state = load_checkpoint(self.run, self.objective, self.opt)
+            state = load_checkpoint(self.run, self.objective, self.opt, self.total_steps)
             self.step = int(state["step"])
             if main:
                 self.log(f"resumed {self.run} at step {self.step}/{self.total_steps}")
@@ -380,7 +380,11 @@ class Trainer:
 
 def pretrain(cfg: PretrainConfig, data, run, resume: bool = False, device=None, progress=True, log=print,
              max_seconds: float | None = None, device_frames: float | None = None) -> dict:
-    """Train ``cfg`` on the store ``data`` into the run folder ``run`` (see :meth:`Trainer.fit`)."""
-    trainer = Trainer(cfg, data, run, device=device, progress=progress, log=log, max_seconds=max_seconds,
-                      device_frames=device_frames)
-    return trainer.fit(resume=resume)
+    """Train ``cfg`` on the store ``data`` into the run folder ``run`` (see :meth:`Trainer.fit`); one process at a
+    time writes a run (its output lock, :func:`dynamo.outputs.output_lock`)."""
+    from dynamo.outputs import output_lock
+
+    with output_lock(run, "pretrain"):
+        trainer = Trainer(cfg, data, run, device=device, progress=progress, log=log, max_seconds=max_seconds,
+                          device_frames=device_frames)
+        return trainer.fit(resume=resume)

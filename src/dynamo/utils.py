@@ -18,12 +18,66 @@ from typing import Callable
 import numpy as np
 
 
+NAME_MAX = 255   # bytes in one file name (Linux, macOS)
+
+
+def sibling(path, prefix: str = "", suffix: str = "", reserve: int = 0) -> Path:
+    """``path``'s sibling named ``prefix + name + suffix`` (a temporary, a partial store, a lock), with the name cut
+    and 8 hex digits of its hash put in when the whole would pass the 255-byte limit of a file name, so that every
+    legal name has its siblings. ``reserve``: bytes a caller appends afterwards (a pid)."""
+    p = Path(path)
+    name = p.name
+    if len((prefix + name + suffix).encode()) + reserve <= NAME_MAX:
+        return p.with_name(prefix + name + suffix)
+    digest = hashlib.sha256(name.encode()).hexdigest()[:8]
+    room = NAME_MAX - reserve - len((prefix + suffix).encode()) - 9
+    cut = name.encode()[:max(room, 0)].decode(errors="ignore")
+    return p.with_name(f"{prefix}{cut}~{digest}{suffix}")
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (one of another user counts as alive)."""
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True
+    return True
+
+
+def temp_sibling(final, tag: str = ".tmp") -> Path:
+    """The temporary of ``final`` for this process, ``.NAME.tmpPID`` (within the name limit); the temporaries of the
+    same name left by processes that are gone (SIGKILL, power loss) are removed first."""
+    stem = sibling(final, ".", tag, reserve=10)
+    remove_stale(stem)
+    return stem.with_name(f"{stem.name}{os.getpid()}")
+
+
+def remove_stale(stem: Path) -> None:
+    """Remove the siblings ``STEM<pid>`` of ``stem`` whose process is gone."""
+    try:
+        names = [n for n in os.listdir(stem.parent) if n.startswith(stem.name)]
+    except OSError:
+        return
+    for n in names:
+        pid = n[len(stem.name):]
+        if not pid.isdigit() or int(pid) == os.getpid() or pid_alive(int(pid)):
+            continue
+        p = stem.parent / n
+        with contextlib.suppress(OSError):
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+
+
 @contextlib.contextmanager
 def atomic_path(final: str | os.PathLike):
     """Yield a temporary path beside ``final``; on success rename it over ``final`` (files or folders)."""
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = final.with_name(f".{final.name}.tmp{os.getpid()}")
+    tmp = temp_sibling(final)
     try:
         yield tmp
         os.replace(tmp, final)
@@ -39,9 +93,33 @@ def atomic_path(final: str | os.PathLike):
                 tmp.unlink()
 
 
+def write_bytes(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` with Python's own file I/O. Every file the package writes goes through here (or
+    through :func:`save_tensors`), so a full disk or a refused write is an OSError naming the path, for the command
+    line's one-line error, and never a native library's exception or abort (safetensors, torch.jit)."""
+    try:
+        with open(path, "wb") as f:
+            f.write(data)
+    except OSError as e:
+        if e.filename is None and e.errno is not None:      # write() / close() name no file
+            raise OSError(e.errno, e.strerror or os.strerror(e.errno), str(path)) from None
+        raise
+
+
+def write_text(path, text: str) -> None:
+    write_bytes(path, text.encode())
+
+
+def save_tensors(path, tensors: dict, metadata: dict | None = None) -> None:
+    """``tensors`` as a safetensors file at ``path`` (serialised in memory, written by :func:`write_bytes`)."""
+    from safetensors.torch import save
+
+    write_bytes(path, save(tensors, metadata=metadata))
+
+
 def write_json(path, obj) -> None:
     with atomic_path(path) as tmp:
-        Path(tmp).write_text(json.dumps(obj, indent=2, default=_json_default))
+        write_text(tmp, json.dumps(obj, indent=2, default=_json_default))
 
 
 def _json_default(o):

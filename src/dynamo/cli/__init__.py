@@ -56,9 +56,10 @@ USER_ERRNOS = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUO
                errno.ENOTDIR, errno.EISDIR, errno.ENOTEMPTY, errno.ENAMETOOLONG, errno.ELOOP, errno.EXDEV}
 
 
-def os_error_line(e: BaseException) -> str | None:
+def os_error_line(e: BaseException, where: str | None = None) -> str | None:
     """The first OSError in ``e``'s chain (itself, then what caused it: zarr, for one, turns a refused write into a
-    KeyError) as one line naming its path(s) and the problem; None when there is no refusal of the user's."""
+    KeyError) as one line naming its path(s) and the problem; None when there is no refusal of the user's.
+    ``where``: what to name when the error names no path (the verb's output: a write() on a full disk names none)."""
     seen = set()
     while e is not None and id(e) not in seen:
         seen.add(id(e))
@@ -69,7 +70,7 @@ def os_error_line(e: BaseException) -> str | None:
                 what += " (not writable or readable by this user)"
             elif e.errno in (errno.EEXIST, errno.ENOTDIR) and paths and os.path.isfile(paths[0]):
                 what = "is a file, not a folder"
-            return f"{' -> '.join(paths)}: {what}" if paths else what
+            return f"{' -> '.join(paths)}: {what}" if paths else (f"{where}: {what}" if where else what)
         e = e.__cause__ or e.__context__
     return None
 
@@ -84,11 +85,16 @@ def main(argv=None) -> int:
         parser.print_help()
         return 1
     verb = f"dynamo {args.verb}"
+    background, hook = _background_errors()
     try:
         from dynamo.settings import check_flags
 
         check_flags(args)
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        if background and code == 0:       # a library's writer thread (TensorBoard's) hit a full disk
+            print(f"{verb}: error: {os_error_line(background[0], _output_of(args))}", file=sys.stderr)
+            return 2
+        return code
     except DynamoError as e:
         print(f"{verb}: error: {e}", file=sys.stderr)
         return 2
@@ -96,11 +102,40 @@ def main(argv=None) -> int:
         print(f"{verb}: interrupted", file=sys.stderr)
         return 130
     except Exception as e:
-        line = os_error_line(e)
+        line = os_error_line(e, _output_of(args))
         if debug or line is None:
             return _unexpected(verb, e, debug)
         print(f"{verb}: error: {line}", file=sys.stderr)
         return 2
+    finally:
+        import threading
+
+        from dynamo.outputs import release_locks
+
+        release_locks()        # the verb's output locks (dynamo.outputs.acquire)
+        threading.excepthook = hook
+
+
+def _output_of(args) -> str | None:
+    out = getattr(args, "out", None)
+    return f"writing --out {out}" if out else None
+
+
+def _background_errors():
+    """While a verb runs, a refused write in another thread (TensorBoard's event writer) is kept for one line at
+    the end instead of a thread traceback; returns (the list it fills, the hook to restore)."""
+    import threading
+
+    seen, old = [], threading.excepthook
+
+    def hook(a):
+        if isinstance(a.exc_value, OSError) and a.exc_value.errno in USER_ERRNOS:
+            seen.append(a.exc_value)
+        else:
+            old(a)
+
+    threading.excepthook = hook
+    return seen, old
 
 
 def _unexpected(verb: str, e: BaseException, debug: bool) -> int:

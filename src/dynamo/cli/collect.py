@@ -28,8 +28,10 @@ def _claim(out: Path) -> str:
     its own store complete (or resumes DATA.partial) and changes nothing. An existing file, or a folder that
     another verb made, is refused; an unmarked non-empty folder is left to collect(), which accepts only the same
     dataset, complete, and refuses anything else; an empty folder is removed so that the store can take its place."""
-    from dynamo.outputs import MARKER, check_output, read_marker
+    from dynamo.outputs import MARKER, acquire, check_inputs, check_output, read_marker
 
+    check_inputs(out)
+    acquire(out, "collect")          # one writer at a time: a second collect of --out is refused, naming the first
     if out.is_dir() and read_marker(out) is None and any(p.name != MARKER for p in out.iterdir()):
         return "unmarked"
     state = check_output(out, verb="collect", resume=True)
@@ -41,6 +43,7 @@ def _claim(out: Path) -> str:
 
 def run(args) -> int:
     from dynamo.cli import print_json
+    from dynamo.data.writer import partial_path
     from dynamo.envs.collect import collect
     from dynamo.outputs import mark, read_marker
 
@@ -48,7 +51,7 @@ def run(args) -> int:
     out = Path(args.out)
     state = _claim(out)
     existed = out.exists()
-    resumed = (not existed) and out.with_name(out.name + ".partial").exists()
+    resumed = (not existed) and partial_path(out).exists()
     try:
         store = collect(args.env, args.episodes, image_size=args.image_size, seed=args.seed, out=args.out,
                         workers=args.workers, progress=not args.no_progress)

@@ -47,11 +47,11 @@ def claim_files(args) -> None:
     from dynamo.outputs import check_file_output
 
     side = str(args.out) + ".json"
+    _check_writable(args.out)            # before the lock (which makes the folder)
     check_file_output(args.out, verb="export", inputs=[args.policy], overwrite=args.overwrite,
                       is_own=lambda p: _export_meta(side))
     check_file_output(side, verb="export", inputs=[args.policy], overwrite=args.overwrite, is_own=_export_meta,
                       name="--out (its FILE.json)")
-    _check_writable(args.out)
 
 
 def _check_writable(out) -> None:

@@ -26,9 +26,10 @@ def add_parser(sub):
 
 def run(args) -> int:
     from dynamo.cli import print_json
-    from dynamo.experiments.quickstart import quickstart
+    from dynamo.experiments.quickstart import check_quickstart, quickstart
     from dynamo.outputs import claim_output
 
+    check_quickstart(args.world, args.episodes, args.image_size, args.steps, args.eval_episodes)   # before any write
     # the output rule (dynamo.outputs): --out is new, empty or an earlier quickstart's, which a rerun continues
     claim_output(args.out, verb="quickstart", resume=True)
     summary = quickstart(args.out, world=args.world, episodes=args.episodes, image_size=args.image_size,

@@ -45,12 +45,17 @@ def run(args) -> int:
     from dynamo.cli import print_json
     from dynamo.config import parse_sets
     from dynamo.experiments.reproduce import reproduce
-    from dynamo.outputs import claimed
+    import contextlib
+
+    from dynamo.outputs import check_output, claimed
 
     overrides = parse_sets(args.set)
     weights = {k: getattr(args, k) for k in ("imagenet", "r3m", "vc1", "mvp") if getattr(args, k)}
-    # the output rule (dynamo.outputs): REPORT is new, empty or an earlier reproduce's, which a rerun continues
-    with claimed(args.out, verb="reproduce", resume=True):
+    # the output rule (dynamo.outputs): REPORT is new, empty or an earlier reproduce's, which a rerun continues;
+    # a dry run checks it and writes nothing
+    if args.dry_run:
+        check_output(args.out, verb="reproduce", resume=True, lock=False)
+    with (contextlib.nullcontext() if args.dry_run else claimed(args.out, verb="reproduce", resume=True)):
         result = reproduce(args.table, scale=args.scale, envs=_csv(args.envs), seeds=args.seeds, out=args.out,
                            policies=_csv(args.policy), methods=_csv(args.methods), proprio=args.proprio,
                            weights=weights, budget_overrides=overrides, share_pretraining=args.share_pretraining,

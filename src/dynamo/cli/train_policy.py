@@ -4,12 +4,13 @@ from __future__ import annotations
 
 
 def add_parser(sub):
-    p = sub.add_parser("train-policy", help="train VQ-BeT / Diffusion Policy / MLP / kNN on frozen embeddings",
+    p = sub.add_parser("train-policy", help="train VQ-BeT / Diffusion Policy / MLP / kNN / BAKU on frozen embeddings",
                        description="Encode DATA once with the frozen encoder (cached beside DATA), train a policy "
                                    "head, write POLICY (policy.safetensors + policy.json + tb/).")
     p.add_argument("--encoder", required=True, help="RUN dir | random[:SEED] | imagenet:PATH | NAME:PATH | state")
     p.add_argument("--data", required=True, help="episode store with actions")
-    p.add_argument("--policy", required=True, choices=["vqbet", "diffusion", "mlp", "knn"])
+    p.add_argument("--policy", required=True, choices=["vqbet", "diffusion", "mlp", "knn", "baku"],
+                   help="baku: one task-conditioned policy for every task of a multi-task store")
     p.add_argument("--out", required=True,
                    help="policy folder to write (new, empty, or an earlier train-policy output)")
     p.add_argument("--overwrite", action="store_true",
@@ -27,6 +28,9 @@ def add_parser(sub):
     p.add_argument("--proprio", type=int, default=None, metavar="K",
                    help="append the first K state dims to the features (Push-T agent position: 2); off by default")
     p.add_argument("--goal", action="store_true", help="goal-conditioned (goal = the episode's last frame)")
+    p.add_argument("--task-encoder", default=None, metavar="DIR",
+                   help="baku: embed the task instructions with this local sentence-transformers model "
+                        "(pip install 'dynamo[tasks]'); default: a learned embedding per task")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any config field, e.g. --set pred_horizon=8 --set action_horizon=4 (JSON values)")
     p.add_argument("--device", default=None)
@@ -50,6 +54,8 @@ def run(args) -> int:
             overrides[k] = v
     if args.goal:
         overrides["goal_conditioned"] = True
+    if args.task_encoder:
+        overrides["task_encoder"] = args.task_encoder
     summary = train_policy(args.data, args.encoder, args.policy, args.out, env=env, preset=args.preset, overrides=overrides,
                            device=args.device or default_device(), progress=not args.no_progress)
     print(f"dynamo train-policy: wrote {args.out} ({args.policy} on {summary['encoder']}, "

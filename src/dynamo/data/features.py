@@ -188,6 +188,9 @@ def store_features(store, encoder_spec: str, proprio_dims: int = 0, device: str 
                 "weights_hash": enc.weights_hash}
     if proprio_dims and not store.has_state:
         raise DynamoError(f"{store.path}: proprioception needs data/state in the dataset")
+    if proprio_dims and int(proprio_dims) > store.array("state").shape[1]:
+        raise DynamoError(f"--proprio {proprio_dims} (proprio_dims): the state of {store.path} has only "
+                          f"{store.array('state').shape[1]} dims")
     state = torch.from_numpy(store.array("state")) if emb is None or proprio_dims else None
     feats = feature_row(emb, state, proprio_dims).numpy().astype(np.float32)      # a copy: never the store's array
     info.update({"image_size": list(store.image_shape), "n_views": store.n_views, "proprio_dims": int(proprio_dims)})

@@ -19,7 +19,8 @@ of ``meta/episode_ends`` (one small file, replaced atomically) is set to the num
 grows an array's shape before it writes the rows, so anything past the committed count may be half written;
 a reader trusts only the committed count, and so does a killed writer reopened with ``resume=True``.
 Reading is lazy: frames come from zarr chunks on demand, so memory does not grow with the dataset. Opening a
-store checks that every chunk the episodes need is there (zarr would read a missing chunk as black frames).
+store checks that every chunk the episodes need is there (zarr would read a missing chunk as black frames), and
+first that its metadata is JSON and names codecs installed here (``check_metadata``).
 """
 
 from __future__ import annotations
@@ -69,6 +70,96 @@ def missing_chunk(arr, rows: int, where: str) -> None:
                               "(a copy cut short?), zarr would read it as zeros")
 
 
+def open_group(path):
+    """The zarr v2 group at ``path`` (a folder or a .zip), read-only, after :func:`check_metadata`: every zarr read of
+    a store (EpisodeStore, the zarr importer) opens it here."""
+    import zarr
+    from zarr.storage import normalize_store_arg
+
+    store = normalize_store_arg(str(path), mode="r")
+    check_metadata(store, Path(path))
+    return zarr.open_group(store, mode="r")
+
+
+def check_metadata(store, where: Path) -> None:
+    """Refuse, naming the file, the metadata that zarr would trip over later with an exception of its own
+    (JSONDecodeError, UnknownCodecError, KeyError ...): a ``.zgroup`` / ``.zarray`` / ``.zattrs`` that is not a JSON
+    object, array metadata zarr cannot decode, and a compressor or filter whose codec is not installed here (such as
+    Diffusion Policy's ``imagecodecs_jpeg2k``). Walks the group tree from the root reading metadata only: chunks are
+    neither read nor listed. A root that is no zarr group is left to zarr (the caller's own message)."""
+    from zarr.storage import contains_array, contains_group, listdir
+
+    def load(key):
+        try:
+            meta = json.loads(bytes(store[key]))
+        except ValueError as e:           # JSONDecodeError, UnicodeDecodeError
+            raise DynamoError(f"{where}/{key}: not JSON ({e})") from None
+        if not isinstance(meta, dict):
+            raise DynamoError(f"{where}/{key}: a JSON {type(meta).__name__}, expected an object")
+        return meta
+
+    def array(path):
+        key = f"{path}/.zarray"
+        meta = load(key)
+        from zarr.meta import Metadata2
+
+        try:
+            Metadata2.decode_array_metadata(dict(meta))
+        except Exception as e:
+            e = e.__cause__ or e          # zarr's MetadataError wraps the KeyError / TypeError that says what
+            raise DynamoError(f"{where}/{key}: not zarr array metadata ({type(e).__name__}: {e})") from None
+        for what, cfg in [("compressor", meta.get("compressor")), *(("filter", f) for f in meta.get("filters") or [])]:
+            if cfg is not None:
+                _check_codec(cfg, what, f"{where}/{key}")
+        if f"{path}/.zattrs" in store:
+            load(f"{path}/.zattrs")
+
+    def group(path):
+        prefix = f"{path}/" if path else ""
+        load(prefix + ".zgroup")
+        if prefix + ".zattrs" in store:
+            load(prefix + ".zattrs")
+        for name in sorted(listdir(store, path)):
+            child = prefix + name
+            if name.startswith("."):
+                continue
+            if contains_array(store, child):
+                array(child)
+            elif contains_group(store, child):
+                group(child)
+
+    if contains_group(store, ""):
+        group("")
+
+
+def _check_codec(cfg, what: str, where: str) -> None:
+    """A compressor / filter config of a .zarray: its codec must be known to numcodecs here (imagecodecs' codecs are
+    registered when that package is installed)."""
+    import numcodecs
+
+    if not isinstance(cfg, dict) or not isinstance(cfg.get("id"), str):
+        raise DynamoError(f"{where}: {what} {cfg!r} is not a codec config (an object with an 'id')")
+    codec = cfg["id"]
+    for attempt in (0, 1):
+        try:
+            numcodecs.get_codec(dict(cfg))
+            return
+        except Exception as e:
+            # numcodecs >= 0.13 raises UnknownCodecError, older ones a ValueError; both say "codec not available"
+            if "codec not available" not in str(e):
+                raise DynamoError(f"{where}: {what} {codec!r} refuses its config ({type(e).__name__}: {e})") from None
+        if attempt == 0 and codec.startswith("imagecodecs_"):
+            try:
+                from imagecodecs.numcodecs import register_codecs
+            except ImportError:
+                break
+            register_codecs()
+        else:
+            break
+    hint = " (pip install imagecodecs)" if codec.startswith("imagecodecs_") else ""
+    raise DynamoError(f"{where}: {what} {codec!r} is not installed here, so its chunks cannot be decoded{hint}")
+
+
 def attrs_differ(have, want: dict, only_wanted: bool = False) -> str | None:
     """None when a store's root attributes ``have`` match the wanted ``want``; otherwise the keys that differ, as
     ``"key=have's, not want's"`` joined by ", " (in ``want``'s order, then the keys only ``have`` holds).
@@ -105,10 +196,8 @@ class EpisodeStore:
         self.path = Path(path)
         if not self.path.exists():
             raise DynamoError(f"{self.path}: no such dataset (expected a zarr folder with data/ and meta/episode_ends)")
-        import zarr
-
         try:
-            self.root = zarr.open_group(str(self.path), mode="r")
+            self.root = open_group(self.path)
             for g in ("data", "meta", "meta/episode_ends"):
                 if g not in self.root:
                     raise DynamoError(f"{self.path}: no {g} (an episode store has data/ and meta/episode_ends)")

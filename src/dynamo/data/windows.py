@@ -182,11 +182,12 @@ class PolicyWindows:
     of those steps the chunk of the next p = ``pred_horizon`` actions, ``goal`` the feature of the episode's last
     step. Windows never cross an episode boundary: indices before the episode's first step repeat its first step,
     and indices past its last step repeat its last action (Diffusion Policy's padding). Everything is held in memory
-    as torch tensors, so ``batch(idx)`` is three gathers.
+    as torch tensors, so ``batch(idx)`` is three gathers. With ``episode_tasks`` ((E,) task index per episode) each
+    window also carries ``task``, its episode's task.
     """
 
     def __init__(self, feats: np.ndarray, actions: np.ndarray, episode_ends: np.ndarray, obs_horizon: int,
-                 pred_horizon: int):
+                 pred_horizon: int, episode_tasks: np.ndarray | None = None):
         feats = np.asarray(feats, dtype=np.float32)
         actions = np.asarray(actions, dtype=np.float32)
         ends = np.asarray(episode_ends, dtype=np.int64)
@@ -212,13 +213,22 @@ class PolicyWindows:
         self.act_idx = torch.from_numpy(a)
         self.goal_idx = torch.from_numpy(hi)
         self.step_idx = torch.from_numpy(t)
+        self.tasks = None                                        # (N,) int64 task of each step's episode
+        if episode_tasks is not None:
+            et = np.asarray(episode_tasks, dtype=np.int64)
+            if et.shape != (len(ends),):
+                raise DynamoError(f"policy data: {et.shape} episode tasks for {len(ends)} episodes")
+            self.tasks = torch.from_numpy(et[ep])
 
     def __len__(self) -> int:
         return len(self.obs_idx)
 
     def batch(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
-        return {
+        out = {
             "obs": self.feats[self.obs_idx[idx]],          # (B, h, D)
             "action": self.actions[self.act_idx[idx]],     # (B, h, p, da)
             "goal": self.feats[self.goal_idx[idx]],        # (B, D)
         }
+        if self.tasks is not None:
+            out["task"] = self.tasks[idx]                  # (B,) int64
+        return out

@@ -26,6 +26,13 @@ IMAGE_CHUNK = 32  # frames per zarr chunk for image arrays
 PARTIAL_MARK = ".dynamo-partial"   # in <out>.partial: the writer made this folder (it may remove it)
 
 
+def partial_path(out) -> Path:
+    """``<out>.partial``, the store being written (its name cut to the file-name limit for a long ``out``)."""
+    from dynamo.utils import sibling
+
+    return sibling(out, "", ".partial")
+
+
 def _compressor():
     from numcodecs import Blosc
 
@@ -44,9 +51,12 @@ class EpisodeWriter:
 
     def __init__(self, out, view_names: list[str] | None = None, attrs: dict | None = None, resume: bool = False,
                  overwrite: bool = False):
+        from dynamo.outputs import acquire
+
         self.out = Path(out)
-        self.tmp = self.out.with_name(self.out.name + ".partial")
+        self.tmp = partial_path(self.out)
         self.attrs = dict(attrs or {})
+        self._locked = acquire(self.out, "write")    # one writer of <out> (and its partial) at a time
         if self.out.exists() and not overwrite:
             raise DynamoError(f"{self.out}: already exists (choose another --out, or remove it first)")
         self._arrays: dict = {}   # data/<key>
@@ -74,6 +84,8 @@ class EpisodeWriter:
         except Exception:
             return None
         same = attrs_differ(old, self.attrs) is None
+        if old and not same and _committed(root) == 0:
+            return None                    # no whole episode of those settings in it: replaced, not refused
         if old and not same:
             raise DynamoError(f"{self.tmp}: holds a partial dataset made with other settings "
                               f"({old} != {json.loads(json.dumps(self.attrs))}); remove it or change --out")
@@ -105,17 +117,22 @@ class EpisodeWriter:
         if self.tmp.exists():
             shutil.rmtree(self.tmp)
         self.tmp.mkdir(parents=True)       # marked before zarr writes anything, so a kill leaves a marked folder
-        (self.tmp / PARTIAL_MARK).write_text("a partial episode store being written by dynamo\n")
-        import zarr
+        try:
+            (self.tmp / PARTIAL_MARK).write_text("a partial episode store being written by dynamo\n")
+            import zarr
 
-        self.root = zarr.open_group(str(self.tmp), mode="w-")
-        self.root.attrs.update(self.attrs)
-        self.root.create_group("data")
-        self.root.create_group("meta")
-        self.ends = []
-        self._ends_arr = self.root["meta"].array("episode_ends", np.zeros(0, dtype=np.int64), chunks=(4096,),
-                                                 dtype=np.int64)
-        self._ends_arr.attrs[COMMITTED] = 0
+            self.root = zarr.open_group(str(self.tmp), mode="w-")
+            self.root.attrs.update(self.attrs)
+            self.root.create_group("data")
+            self.root.create_group("meta")
+            self.ends = []
+            self._ends_arr = self.root["meta"].array("episode_ends", np.zeros(0, dtype=np.int64), chunks=(4096,),
+                                                     dtype=np.int64)
+            self._ends_arr.attrs[COMMITTED] = 0
+        except BaseException:              # a full disk: no skeleton is left behind
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            self._unlock()
+            raise
 
     def _recover(self):
         """Keep the committed episodes of a killed writer and cut every array back to them.
@@ -234,17 +251,38 @@ class EpisodeWriter:
             raise DynamoError(f"{self.out}: no episodes written")
         (self.tmp / PARTIAL_MARK).unlink(missing_ok=True)   # a committed store is not partial (it stays ours: .zgroup)
         if self.out.exists():
-            aside = self.out.with_name(f".{self.out.name}.old{os.getpid()}")
+            from dynamo.utils import temp_sibling
+
+            aside = temp_sibling(self.out, ".old")
             os.replace(self.out, aside)
             os.replace(self.tmp, self.out)
             shutil.rmtree(aside) if aside.is_dir() else aside.unlink()
         else:
             os.replace(self.tmp, self.out)
+        self._unlock()
         return EpisodeStore(self.out)
 
     def abort(self):
         if self.tmp.exists() and self._own_partial():
             shutil.rmtree(self.tmp)
+        self._unlock()
+
+    def _unlock(self):
+        if self._locked:
+            from dynamo.outputs import release
+
+            release(self.out)
+            self._locked = False
+
+
+def _committed(root) -> int | None:
+    """The committed episode count of a partial store's root group (None when it cannot be read)."""
+    try:
+        ends = root["meta"]["episode_ends"]
+        c = ends.attrs.get(COMMITTED, len(ends))
+        return int(c)
+    except Exception:
+        return None
 
 
 def _truncate(arr, n: int) -> None:

@@ -54,17 +54,15 @@ def load_resnet18_torchvision(path: str | Path) -> ResNet18Encoder:
 
 def save_encoder(encoder: nn.Module, run_dir: str | Path, config: dict) -> None:
     """Write encoder.safetensors + encoder.json atomically into run_dir."""
-    from safetensors.torch import save_file
-
-    from dynamo.utils import atomic_path
+    from dynamo.utils import atomic_path, save_tensors, write_text
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     sd = {k: v.detach().cpu().contiguous() for k, v in encoder.state_dict().items()}
     with atomic_path(run_dir / ENCODER_WEIGHTS) as tmp:
-        save_file(sd, str(tmp))
+        save_tensors(tmp, sd)
     with atomic_path(run_dir / ENCODER_CONFIG) as tmp:
-        Path(tmp).write_text(json.dumps(config, indent=2))
+        write_text(tmp, json.dumps(config, indent=2))
 
 
 def load_encoder(spec: str, device: str | torch.device = "cpu") -> nn.Module:
@@ -92,7 +90,11 @@ def load_encoder(spec: str, device: str | torch.device = "cpu") -> nn.Module:
             raise DynamoError(f"{w_path}: weights do not fit the encoder in {cfg_path.name} ({str(e).splitlines()[0]})") from None
         digest = file_hash(w_path)
     elif spec == "random" or spec.startswith("random:"):
-        seed = int(spec.split(":", 1)[1]) if ":" in spec else 0
+        text = spec.split(":", 1)[1] if ":" in spec else "0"
+        try:
+            seed = int(text)
+        except ValueError:
+            raise DynamoError(f"--encoder {spec}: the seed of random:SEED must be an integer, got {text!r}") from None
         torch.manual_seed(seed)
         enc = ResNet18Encoder()
         digest = f"random-resnet18-{seed}"

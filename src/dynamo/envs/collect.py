@@ -34,7 +34,7 @@ from typing import Callable
 import numpy as np
 
 from dynamo.data.store import COMMITTED, EpisodeStore, attrs_differ
-from dynamo.data.writer import EpisodeWriter
+from dynamo.data.writer import EpisodeWriter, partial_path
 from dynamo.envs.base import env_module, get_spec
 from dynamo.errors import DynamoError
 from dynamo.utils import worker_pool
@@ -65,7 +65,16 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
 
     ``max_candidates`` (default 3 * episodes + 20) bounds how many seeds are tried before giving up.
     ``on_episode(n_written, episode)`` is called after each written episode (progress hooks, tests).
+    One process at a time collects into ``out`` (its output lock, :func:`dynamo.outputs.output_lock`): a second is
+    refused, never handed the first one's live partial store.
     """
+    from dynamo.outputs import output_lock
+
+    with output_lock(out, "collect"):
+        return _collect(env_name, episodes, image_size, seed, out, workers, progress, max_candidates, on_episode)
+
+
+def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_candidates, on_episode):
     spec = get_spec(env_name)           # unknown name -> DynamoError
     module = env_module(env_name)       # missing extra -> DynamoError
     if not hasattr(module, "expert_episode"):
@@ -117,6 +126,10 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
                 on_episode(writer.n_episodes, ep)
             if writer.n_episodes >= episodes:
                 break
+    except Exception:
+        if writer.n_episodes == 0:         # an error (a full disk, a frame size the renderer refuses) before any
+            writer.abort()                 # episode: nothing to resume, the partial goes (a kill or Ctrl-C leaves it)
+        raise
     finally:
         bar.close()
     if writer.n_episodes < episodes:
@@ -165,7 +178,7 @@ def _episodes_in_order(module: str, seed: int, start: int, image_size: int, work
 def _resumable(out: Path, attrs: dict) -> bool:
     """Resume ``<out>.partial`` unless it is ours and holds no whole episode yet (killed before the first one
     was written: then it starts afresh). A partial with other attrs is left to EpisodeWriter to refuse."""
-    tmp = out.with_name(out.name + ".partial")
+    tmp = partial_path(out)
     if not tmp.exists():
         return True
     try:

@@ -223,6 +223,7 @@ class KitchenEnv(gym.Env):
                  camera: dict | None = None, light_arm: bool = True):
         if int(image_size) <= 0:
             raise DynamoError(f"kitchen: image size must be positive, got {image_size}")
+        gl.check_size(image_size, "kitchen")
         if tasks is not None:
             bad = [t for t in tasks if t not in TASKS]
             if bad:
@@ -321,7 +322,7 @@ class KitchenEnv(gym.Env):
         if self._renderer is None:
             S = self.image_size
             self.model.vis.quality.offsamples = 0
-            self._renderer = mujoco.Renderer(self.model, S, S)
+            self._renderer = gl.make_renderer(self.model, S, S, "kitchen")
             if not _LIVE_ENVS:
                 atexit.unregister(_close_all)
                 atexit.register(_close_all)

@@ -314,6 +314,12 @@ def goal_observation(env: LiberoGoalEnv, seed: int, tries: int = 5) -> tuple[dic
                       "no goal observation")
 
 
+def episode_task(env: LiberoGoalEnv, seed: int) -> str:
+    """The task of evaluation episode ``seed`` for a task-conditioned policy: its goal's name (``GOALS``, the store's
+    ``task_names``), the env's fixed goal when it has one, else ``goal_for_seed(seed)``."""
+    return GOALS[env.fixed_goal if env.fixed_goal is not None else goal_for_seed(seed)]
+
+
 _ENVS: dict = {}
 
 

@@ -26,6 +26,9 @@ eval-offline report, and only its own files are replaced: see :mod:`dynamo.outpu
     report.json            the numbers below
     episode_<e>.png        predicted vs true action over time, one panel per dimension (the baseline dashed)
     mse_per_dim.png        per-dimension MSE of the policy and of the baseline (mean over held-out episodes)
+
+A multi-task store (meta/episode_tasks) adds each held-out episode's ``task`` and ``per_task``, the mean over the
+held-out episodes of each task; a task-conditioned policy (BAKU) is told each episode's task by name.
 """
 
 from __future__ import annotations
@@ -103,6 +106,7 @@ def split_store(data, out, held_out: list[int], overwrite: bool = False):
     attrs = {k: v for k, v in store.attrs.items() if k != "views"}
     attrs.update(split_of=str(Path(data).resolve()), episodes=keep)
     w = EpisodeWriter(out, view_names=list(store.views), attrs=attrs, overwrite=overwrite or state == "empty")
+    tasks = store.episode_tasks()          # a multi-task store's split keeps each episode's task (attrs name them)
     try:
         for e in keep:
             ep = store.episode(e)
@@ -111,7 +115,8 @@ def split_store(data, out, held_out: list[int], overwrite: bool = False):
             for k in store.data.array_keys():   # further per-step arrays the importer kept (depth, timestamps, ...)
                 if k not in store.views and k not in ("state", "action") and store.data[k].shape[0] >= store.n_steps:
                     extra[k] = np.asarray(store.data[k][s:t])
-            w.add_episode(ep["frames"], state=ep.get("state"), action=ep.get("action"), **extra)
+            meta = {} if tasks is None else {"episode_tasks": np.int64(tasks[e])}
+            w.add_episode(ep["frames"], state=ep.get("state"), action=ep.get("action"), episode_meta=meta, **extra)
     except BaseException:
         w.abort()
         raise
@@ -121,10 +126,21 @@ def split_store(data, out, held_out: list[int], overwrite: bool = False):
 
 
 # ---- replay ---------------------------------------------------------------------------------------------------
+def episode_task_name(store, e: int) -> str | None:
+    """The name of episode ``e``'s task in a multi-task store (attrs ``task_names``), else None."""
+    tasks = store.episode_tasks()
+    if tasks is None:
+        return None
+    names = store.attrs.get("task_names") or []
+    k = int(tasks[e])
+    return str(names[k]) if k < len(names) else str(k)
+
+
 def replay_episode(policy, store, e: int, replan: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Episode ``e`` of ``store`` through ``policy`` (reset first): (predicted (T, da), recorded (T, da)).
 
     Cameras are matched by name when the policy was trained on a subset of the store's cameras (or another order).
+    A task-conditioned policy is given the episode's task by name (a store without tasks cannot be replayed).
     """
     ep = store.episode(e)
     frames, state, true = ep["frames"], ep.get("state"), ep["action"]      # (T, V, H, W, 3), (T, ds), (T, da)
@@ -139,6 +155,12 @@ def replay_episode(policy, store, e: int, replan: bool = False) -> tuple[np.ndar
         policy.reset()
         if getattr(policy.model.config, "goal_conditioned", False):
             policy.set_goal({"pixels": frames[-1], "state": None if state is None else state[-1]})
+        if getattr(policy.model, "task_conditioned", False):
+            task = episode_task_name(store, e)
+            if task is None:
+                raise DynamoError(f"{store.path}: the policy is task-conditioned but the store has no tasks "
+                                  "(meta/episode_tasks) to give it")
+            policy.set_task(task)
         pred = np.stack([policy.act(obs(t), None if state is None else state[t]) for t in range(len(frames))])
     finally:
         policy.action_horizon = saved
@@ -219,6 +241,8 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
         b = mse_per_dim(np.broadcast_to(mean_a, true.shape), true)
         rows.append({"episode": int(e), "steps": int(len(true)), "mse": float(m.mean()), "baseline_mse": float(b.mean()),
                      "ratio": _ratio(m.mean(), b.mean()), "mse_per_dim": m.tolist(), "baseline_mse_per_dim": b.tolist()})
+        if store.episode_tasks() is not None:
+            rows[-1]["task"] = episode_task_name(store, e)
         curves[e] = (pred, true)
     m_dim = np.mean([r["mse_per_dim"] for r in rows], 0)
     b_dim = np.mean([r["baseline_mse_per_dim"] for r in rows], 0)
@@ -233,6 +257,7 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
                      "mse": float(b_dim.mean()), "mse_per_dim": b_dim.tolist()},
         "ratio": _ratio(m_dim.mean(), b_dim.mean()),
         "ratio_per_dim": [_ratio(a, b) for a, b in zip(m_dim, b_dim)],
+        "per_task": per_task(rows),
         "train_overlap": overlap,
         "held_out": None if overlap is None else not overlap,
         "image_size": {"data": list(store.image_shape), "policy": list(getattr(policy, "image_hw", None) or store.image_shape)},
@@ -241,6 +266,19 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
         _write_report(Path(out), report, curves, mean_a, names, plots)
         report["out"] = str(out)
     return report
+
+
+def per_task(rows: list[dict]) -> dict | None:
+    """{task: {episodes, mse, baseline_mse, ratio}} over the held-out episodes of each task (each episode counts
+    once, as in ``mean``); None when the store has no tasks."""
+    if not rows or "task" not in rows[0]:
+        return None
+    out = {}
+    for task in dict.fromkeys(r["task"] for r in rows):
+        rs = [r for r in rows if r["task"] == task]
+        m, b = float(np.mean([r["mse"] for r in rs])), float(np.mean([r["baseline_mse"] for r in rs]))
+        out[task] = {"episodes": [r["episode"] for r in rs], "mse": m, "baseline_mse": b, "ratio": _ratio(m, b)}
+    return out
 
 
 def _ratio(a: float, b: float) -> float:
@@ -330,6 +368,9 @@ def format_report(r: dict) -> str:
     for row in r["per_episode"]:
         lines.append(f"{row['episode']:>8} {row['steps']:>6} {row['mse']:>10.4g} {row['baseline_mse']:>10.4g} {row['ratio']:>7.3f}")
     lines.append(f"{'mean':>8} {'':>6} {r['mean']['mse']:>10.4g} {r['baseline']['mse']:>10.4g} {r['ratio']:>7.3f}")
+    for task, t in (r.get("per_task") or {}).items():
+        lines.append(f"task {task}: {len(t['episodes'])} episode(s), mse {t['mse']:.4g}, baseline "
+                     f"{t['baseline_mse']:.4g}, ratio {t['ratio']:.3f}")
     worst = np.argsort(r["mean"]["mse_per_dim"])[::-1][:5]
     lines.append("largest per-dimension MSE: " + ", ".join(
         f"{r['action_names'][j]} {r['mean']['mse_per_dim'][j]:.3g} (baseline {r['baseline']['mse_per_dim'][j]:.3g})"

@@ -19,6 +19,11 @@ observation of a scripted demonstration of that episode's goal from a seed no tr
 (LIBERO Goal: the same goal, ``seed + GOAL_SEED_OFFSET``), and the policy's ``set_goal`` gets it. The goal image so
 comes from a demonstration the policy was not trained on, as in the paper's goal-conditioned evaluation.
 
+Tasks. A task-conditioned policy (BAKU: ``model.task_conditioned``; it has ``set_task``) is evaluated on an env whose
+module names each episode's task: before episode i, ``episode_task(env, seed)`` (LIBERO Goal: the name of goal
+``seed % 10``) goes to the policy's ``set_task``, which finds it among the tasks it was trained on (an unknown one
+is an error). The env's metrics report success per task (LIBERO Goal: ``success_per_goal``).
+
 Metrics come from the env module: ``episode_metrics(infos)`` per episode (Push-T: final / max coverage,
 success) and ``aggregate_metrics`` for the summary (Push-T: final_coverage_mean, the paper's number,
 max_coverage_mean, success_rate, episodes).
@@ -93,6 +98,9 @@ def _init_worker(env_name: str, policy_factory: Callable, image_size: int, max_s
     if goal_conditioned(policy) and not hasattr(envs.env_module(env_name), "goal_observation"):
         raise DynamoError(f"the policy is goal-conditioned, but {env_name!r} has no goals to give it "
                           "(goal-conditioned evaluation: libero_goal)")
+    if task_conditioned(policy) and not hasattr(envs.env_module(env_name), "episode_task"):
+        raise DynamoError(f"the policy is task-conditioned, but {env_name!r} has no tasks to give it "
+                          "(task-conditioned evaluation: libero_goal)")
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
     _WORKER.update(env=env, policy=policy, env_name=env_name, max_steps=max_steps, video_dir=video_dir, fps=fps)
@@ -108,6 +116,10 @@ def _run_indexed(job: tuple[int, int, bool]) -> dict:
         goal_obs, goal_seed = envs.env_module(w["env_name"]).goal_observation(w["env"], seed)
         w["policy"].set_goal(goal_obs)
         goal = {"goal_seed": int(goal_seed)}
+    if task_conditioned(w["policy"]):
+        task = envs.env_module(w["env_name"]).episode_task(w["env"], seed)
+        w["policy"].set_task(task)
+        goal["task"] = task
     run = run_episode(w["env"], w["policy"], seed, w["max_steps"], record=record)   # no terminal frame: evaluation
     ep = {"index": i, "seed": int(seed), "steps": len(run["infos"]), **envs.episode_metrics(w["env_name"], run["infos"]),
           **goal, "seconds": round(time.perf_counter() - t0, 3)}
@@ -124,6 +136,11 @@ def goal_conditioned(policy) -> bool:
     """Whether a policy wants a goal observation before each episode (a loaded policy's config says so)."""
     config = getattr(getattr(policy, "model", None), "config", None)
     return bool(getattr(config, "goal_conditioned", False)) and hasattr(policy, "set_goal")
+
+
+def task_conditioned(policy) -> bool:
+    """Whether a policy wants the task of each episode (``set_task``; a loaded BAKU policy's config says so)."""
+    return bool(getattr(getattr(policy, "model", None), "task_conditioned", False)) and hasattr(policy, "set_task")
 
 
 def evaluate(env_name: str, policy_factory: Callable, episodes: int, seed: int = 0, workers: int = 1,

@@ -7,7 +7,11 @@
    world and print their success rates side by side; write videos
 
 Every stage is skipped when its output already exists, so an interrupted quickstart continues where it stopped.
-Its progress and tables are printed as it goes; OUT/report.md and OUT/report.json hold the result.
+Each stage's output is named by what decides it (as ``dynamo reproduce`` names its stages): the data by world, image
+size, episodes and seed; the encoder run by those and the pretraining steps; the probes, policies and rollouts by
+the run they use. A rerun with another ``--world``, ``--seed``, ``--episodes`` or ``--steps`` makes new stages
+beside the old ones, never reuses theirs. Its progress and tables are printed as it goes; OUT/report.md and
+OUT/report.json hold the result of the latest run.
 """
 
 from __future__ import annotations
@@ -17,8 +21,32 @@ import time
 from pathlib import Path
 
 
+# the worlds whose state the probes and the policy table read (block_x, block_y, agent_*, arm_*)
+WORLDS = ("toy_fixed_arm", "toy_fixed", "toy_robot", "toy", "toy_jumpy")
+
+
 def _say(msg):
     print(f"[quickstart {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def check_quickstart(world: str, episodes: int, image_size: int, steps: int | None, eval_episodes: int) -> None:
+    """Refuse what the quickstart cannot run, before anything is collected."""
+    from dynamo.errors import DynamoError
+
+    if world not in WORLDS:
+        raise DynamoError(f"--world {world}: the quickstart runs on the toy worlds ({', '.join(WORLDS)}); for "
+                          f"{world} use dynamo collect / pretrain / train-policy / eval")
+    for flag, v, low in (("--episodes", episodes, 2), ("--image-size", image_size, 8), ("--eval-episodes", eval_episodes, 1)):
+        if int(v) < low:
+            raise DynamoError(f"{flag} must be at least {low}, got {v}")
+    if steps is not None and int(steps) < 1:
+        raise DynamoError(f"--steps must be positive, got {steps}")
+
+
+def _stage_key(*parts) -> str:
+    from dynamo.experiments.stages import _short_hash
+
+    return _short_hash(list(parts))
 
 
 def quickstart(out, world: str = "toy_fixed_arm", episodes: int = 100, image_size: int = 64, steps: int | None = None,
@@ -28,21 +56,25 @@ def quickstart(out, world: str = "toy_fixed_arm", episodes: int = 100, image_siz
     from dynamo.eval.probes import format_probe
     from dynamo.utils import write_json
 
+    check_quickstart(world, episodes, image_size, steps, eval_episodes)
     out = Path(out)
     t0 = time.time()
-    data = out / "data" / f"{world}{image_size}"
+    data = out / "data" / f"{world}{image_size}-{episodes}ep-s{seed}"
     _say(f"1/4 collecting {episodes} {world} demonstrations at {image_size} px -> {data}")
     store = collect(world, episodes, image_size=image_size, seed=seed, out=data, workers=1)
     _say(f"    {store}")
-    run_dir = out / "runs" / "dynamo"
-    cfg = _pretrain_stage(data, run_dir, steps, seed)
+    cfg = _pretrain_config(steps, seed)
+    run_dir = out / "runs" / f"dynamo-{_stage_key(cfg.to_dict(), data.name)}"
+    _pretrain_stage(data, run_dir, cfg)
     results = _probe_stage(out, data, run_dir, cfg)
     for name, r in results.items():
         print(f"\n== {name} ==\n{format_probe(r)}")
     summary = _summary(results)
+    summary["settings"] = {"world": world, "episodes": episodes, "image_size": image_size, "steps": cfg.steps,
+                           "seed": seed, "data": str(data), "run": str(run_dir)}
     print("\n" + summary["table"])
     if policy:
-        summary["policy"] = _policy_stage(out, data, run_dir, image_size, world, eval_episodes)
+        summary["policy"] = _policy_stage(out, data, run_dir, image_size, world, eval_episodes, seed)
         summary["table"] += "\n\n" + _policy_table(summary["policy"], world)
         print("\n" + _policy_table(summary["policy"], world))
     summary["minutes"] = round((time.time() - t0) / 60, 1)
@@ -52,15 +84,19 @@ def quickstart(out, world: str = "toy_fixed_arm", episodes: int = 100, image_siz
     return summary
 
 
-def _pretrain_stage(data: Path, run_dir: Path, steps: int | None, seed: int):
-    """DynaMo on the toy preset (resumed from its checkpoint, skipped when its encoder exists); returns the config."""
+def _pretrain_config(steps: int | None, seed: int):
     from dynamo.config import make_config
-    from dynamo.train import pretrain
 
     overrides = {"seed": seed}
     if steps:
         overrides["steps"] = steps
-    cfg = make_config("toy", overrides)
+    return make_config("toy", overrides)
+
+
+def _pretrain_stage(data: Path, run_dir: Path, cfg):
+    """DynaMo on the toy preset (resumed from its checkpoint, skipped when its encoder exists); returns the config."""
+    from dynamo.train import pretrain
+
     if (run_dir / "encoder.safetensors").exists():
         _say(f"2/4 DynaMo encoder already trained: {run_dir}")
     else:
@@ -78,7 +114,8 @@ def _probe_stage(out: Path, data: Path, run_dir: Path, cfg) -> dict:
 
     results = {}
     for name, spec in (("dynamo", str(run_dir)), ("random", "random" if cfg.arch == "resnet18" else f"random-arch:{cfg.arch}")):
-        path = out / f"probe_{name}.json"
+        key = run_dir.name.split("-", 1)[1] if name == "dynamo" else _stage_key(spec, cfg.seed, data.name)
+        path = out / f"probe_{name}-{key}.json"
         if path.exists():
             results[name] = json.loads(path.read_text())
             continue
@@ -144,7 +181,8 @@ def _train_policy(data: Path, spec: str, world: str, pol: Path) -> None:
           f"{summary['logs'].get('steps', 0)} steps in {summary['train_seconds']} s)")
 
 
-def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, world: str, episodes: int = 50) -> dict:
+def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, world: str, episodes: int = 50,
+                  seed: int = 0) -> dict:
     """An MLP policy with action chunks (the world's preset) on DynaMo's frozen embeddings and on a random-init
     encoder's, each rolled out for the same seeded episodes of the toy world."""
     import functools
@@ -155,11 +193,12 @@ def _policy_stage(out: Path, data: Path, run_dir: Path, image_size: int, world: 
 
     results = {}
     for name, spec in (("dynamo", str(run_dir)), ("random", "random")):
-        pol = out / "policies" / f"mlp-{name}"
+        key = run_dir.name.split("-", 1)[1] if name == "dynamo" else _stage_key(spec, seed, data.name)
+        pol = out / "policies" / f"mlp-{name}-{key}"
         if not (pol / "policy.json").exists():
             _say(f"4/4 training an MLP policy on {name} embeddings")
             _train_policy(data, spec, world, pol)
-        path = out / f"rollouts_{name}_{episodes}.json"
+        path = out / f"rollouts_{name}_{episodes}-{key}.json"
         if path.exists():
             results[name] = json.loads(path.read_text())
             continue

@@ -99,13 +99,13 @@ def reproduce(table: int, scale: str = "mini", envs=None, seeds: int = 1, out="r
 
     run = check_run(table, scale, envs, seeds, out, policies, methods, proprio, weights, budget_overrides,
                     share_pretraining, device, progress)
-    run.out.mkdir(parents=True, exist_ok=True)
-    write_json(run.out / "settings.json", run.settings())
     runner = Runner(run.out, say, timings_from)
     cells = plan(run, runner)
-    write_json(run.out / "budgets.json", run.budgets)
-    if dry_run:
+    if dry_run:                      # writes nothing: a finished report stays as it was
         return runner.plan_summary()
+    run.out.mkdir(parents=True, exist_ok=True)
+    write_json(run.out / "settings.json", run.settings())
+    write_json(run.out / "budgets.json", run.budgets)
     interrupted = False
     try:
         runner.run()

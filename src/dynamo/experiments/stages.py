@@ -62,6 +62,31 @@ def _read_log(path: Path) -> list:
     return out
 
 
+_RECORD = {"kind": str, "status": str, "seconds": (int, float)}
+
+
+def _is_record(h) -> bool:
+    return isinstance(h, dict) and all(isinstance(h.get(k), t) and not isinstance(h.get(k), bool)
+                                       for k, t in _RECORD.items())
+
+
+def _borrowed_log(p) -> list:
+    """The stage records of another report (``--timings-from REPORT`` or REPORT/stages.jsonl); a path that is
+    missing, or holds no stage record of dynamo reproduce, is a DynamoError naming it."""
+    path = Path(p) / "stages.jsonl" if Path(p).is_dir() else Path(p)
+    if not path.is_file():
+        raise DynamoError(f"--timings-from {p}: no such report or stages.jsonl ({path} is missing)")
+    try:
+        recs = _read_log(path)
+    except (OSError, UnicodeDecodeError) as e:
+        raise DynamoError(f"--timings-from {p}: cannot be read ({getattr(e, 'strerror', None) or e})") from None
+    good = [h for h in recs if _is_record(h)]
+    if not good:
+        raise DynamoError(f"--timings-from {p}: {path} holds no stage timings of dynamo reproduce (lines with "
+                          "kind, status and seconds)")
+    return good
+
+
 def _seconds(st: Stage, runs: list) -> float | None:
     """The median seconds per unit of the finished runs of ``st``'s kind and method (else of its kind) times its
     units, or their median seconds when its units are unknown; None when no run of its kind is timed."""
@@ -81,9 +106,8 @@ class Runner:
     def __init__(self, out: Path, say=print, timings_from=()):
         self.out, self.say = out, say
         self.log_path = out / "stages.jsonl"
-        self.history = _read_log(self.log_path)
-        self.borrowed = [h for p in timings_from
-                         for h in _read_log(Path(p) / "stages.jsonl" if Path(p).is_dir() else Path(p))]
+        self.history = [h for h in _read_log(self.log_path) if _is_record(h)]
+        self.borrowed = [h for p in timings_from for h in _borrowed_log(p)]
         self.stages: dict[str, Stage] = {}
         self.counts = {"ran": 0, "cached": 0, "failed": 0}
 

@@ -1,4 +1,5 @@
-"""Policy heads on frozen embeddings: VQ-BeT, Diffusion Policy, MLP with action chunking, kNN (VINN).
+"""Policy heads on frozen embeddings: VQ-BeT, Diffusion Policy, MLP with action chunking, kNN (VINN), and BAKU
+(multi-task: task-conditioned transformer with temporal ensembling; tasks resolved by :mod:`dynamo.policies.tasks`).
 
 - :mod:`dynamo.policies.base` — the interface: ``PolicyConfig``, ``Policy``, training ``Phase``
 - :mod:`dynamo.policies.factory` — the registry: ``make_policy_config(name, preset)``, ``make_policy``

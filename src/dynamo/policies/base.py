@@ -120,7 +120,10 @@ class Policy(nn.Module):
         if train and self.config.input_noise > 0:
             obs = obs + self.config.input_noise * torch.randn_like(obs)
             goal = goal + self.config.input_noise * torch.randn_like(goal)
-        return {"obs": obs, "goal": goal, "action": self.action_norm(batch["action"])}
+        out = {"obs": obs, "goal": goal, "action": self.action_norm(batch["action"])}
+        if "task" in batch:
+            out["task"] = batch["task"]                                    # (B,) int64, task-conditioned policies
+        return out
 
     # -- training
     def compute_loss(self, batch: dict) -> tuple[torch.Tensor, dict]:
@@ -136,14 +139,26 @@ class Policy(nn.Module):
         """Normalised obs (B, h, D) [+ goal (B, D)] -> normalised action chunk (B, p, da)."""
         raise NotImplementedError
 
+    @property
+    def task_conditioned(self) -> bool:
+        """Whether the policy reads a task index (``task`` in batches and at act time); see policies/baku."""
+        return bool(getattr(self.config, "task_conditioned", False))
+
     @torch.no_grad()
-    def act_chunk(self, obs: torch.Tensor, goal: torch.Tensor | None = None) -> torch.Tensor:
-        """Raw features (B, h, D) [+ raw goal (B, D)] -> raw action chunk (B, p, da)."""
+    def act_chunk(self, obs: torch.Tensor, goal: torch.Tensor | None = None,
+                  task: torch.Tensor | None = None) -> torch.Tensor:
+        """Raw features (B, h, D) [+ raw goal (B, D)] [+ task index (B,) int64] -> raw action chunk (B, p, da)."""
         was = self.training
         self.eval()
         g = self.obs_norm(goal) if goal is not None else None
         if self.config.goal_conditioned and g is None:
             raise DynamoError(f"{self.name}: this policy is goal-conditioned; give it a goal observation (set_goal)")
-        out = self.action_norm.unnormalize(self.predict_chunk(self.obs_norm(obs), g))
+        if self.task_conditioned:
+            if task is None:
+                raise DynamoError(f"{self.name}: this policy is task-conditioned; give it a task (set_task)")
+            pred = self.predict_chunk(self.obs_norm(obs), g, task=task)
+        else:
+            pred = self.predict_chunk(self.obs_norm(obs), g)
+        out = self.action_norm.unnormalize(pred)
         self.train(was)
         return out

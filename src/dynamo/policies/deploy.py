@@ -14,6 +14,9 @@ proprioception as ``act(images, state=...)`` when the policy uses it:
    first ``action_horizon`` actions are queued; the call returns the front of the queue.
 
 Steps 2-3 are :class:`ActionQueue`, which the runner of an exported file (:mod:`dynamo.policies.export`) shares.
+With temporal ensembling (a config's ``temporal_ensemble``, BAKU) step 3 queries the head at every step and returns
+the weighted mean of what the overlapping chunks propose for this step (:meth:`ActionQueue.ensembled`). A
+task-conditioned policy (BAKU) is told its task with ``set_task(index | name | instruction)`` or ``act(obs, task=...)``.
 
 Pixels of another size than the policy was trained on are resized to ``image_size`` exactly as the importers resize
 (``dynamo.data.images.resize_frame``: PIL bilinear, antialiased), so deployment images match training.
@@ -60,7 +63,12 @@ def camera_views(obs, n_views: int, image_size=None, cameras: list[str] | None =
         px = [np.asarray(v) for v in px]
     else:
         px = np.asarray(px)
-        px = [px] if px.ndim == 3 else list(px)
+        if px.ndim not in (2, 3, 4):
+            raise DynamoError(f"policy: images: expected (H, W), (H, W, 3) or (V, H, W, 3), got shape {px.shape}")
+        px = [px] if px.ndim in (2, 3) else list(px)          # (H, W): one grey image
+    bad = next((v.shape for v in px if v.ndim not in (2, 3)), None)
+    if bad is not None:
+        raise DynamoError(f"policy: images: a camera view must be (H, W) or (H, W, 3), got shape {bad}")
     if len(px) != n_views:
         raise DynamoError(f"policy: got {len(px)} camera view(s), trained on {n_views}")
     out = []
@@ -71,6 +79,67 @@ def camera_views(obs, n_views: int, image_size=None, cameras: list[str] | None =
     return np.stack(out)
 
 
+def _is_int(v, low: int = 0) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= low
+
+
+def _str_list(v) -> bool:
+    return isinstance(v, list) and all(isinstance(x, str) for x in v)
+
+
+# what a runner reads from policy.json (or an exported file's FILE.json): key -> (check, what it must be)
+META_FIELDS = {
+    "proprio_dims": (lambda v: _is_int(v), "an integer >= 0"),
+    "n_views": (lambda v: _is_int(v, 1), "an integer >= 1"),
+    "image_size": (lambda v: isinstance(v, list) and len(v) == 2 and all(_is_int(x, 1) for x in v), "[H, W]"),
+    "cameras": (_str_list, "a list of camera names"),
+    "task_names": (_str_list, "a list of names"),
+    "task_instructions": (_str_list, "a list of instructions"),
+    "obs_horizon": (lambda v: _is_int(v, 1), "an integer >= 1"),
+    "action_horizon": (lambda v: _is_int(v, 1), "an integer >= 1"),
+    "obs_dim": (lambda v: _is_int(v), "an integer >= 0"),
+    "inputs": (lambda v: _str_list(v) and bool(v) and set(v) <= {"images", "state", "task"},
+               "a list of images / state / task"),
+}
+
+
+def check_meta(meta, where, required=()) -> dict:
+    """The metadata of a policy (policy.json) or an exported file (FILE.json), checked once for every runner: a
+    JSON object whose fields a runner reads have the right types (absent or null optional ones are fine, those in
+    ``required`` must be there); anything else is a DynamoError naming the file and the field."""
+    if not isinstance(meta, dict):
+        raise DynamoError(f"{where}: corrupt policy metadata, a JSON {type(meta).__name__} instead of an object")
+    for key in required:
+        if meta.get(key) is None:
+            raise DynamoError(f"{where}: corrupt policy metadata, no {key}")
+    for key, (ok, what) in META_FIELDS.items():
+        v = meta.get(key)
+        if v is not None and not ok(v):
+            raise DynamoError(f"{where}: corrupt policy metadata, {key} must be {what}, got {v!r}"[:300])
+    return meta
+
+
+def check_state(state, dims: int | None = None, at_least: int = 0, where: str = "policy") -> np.ndarray:
+    """The ``state`` argument of ``act``, checked once for every runner: numbers, one vector, finite, of ``dims``
+    entries (a policy on the state itself) or at least ``at_least`` (the proprioception it uses); returns (ds,)
+    float32. Anything else is a DynamoError naming the argument."""
+    try:
+        s = np.asarray(state, dtype=np.float32)
+    except (TypeError, ValueError):
+        raise DynamoError(f"{where}: state must be a vector of numbers, got {type(state).__name__}") from None
+    if s.ndim > 1 and s.shape[0] != 1:
+        raise DynamoError(f"{where}: state must be one vector (ds,), got shape {s.shape}")
+    s = s.reshape(-1)
+    if dims is not None and s.size != dims:
+        raise DynamoError(f"{where}: state has {s.size} dims, the policy was trained on {dims}")
+    if s.size < at_least:
+        raise DynamoError(f"{where}: state has {s.size} dims, the policy uses the first {at_least}")
+    bad = np.flatnonzero(~np.isfinite(s))
+    if bad.size:
+        raise DynamoError(f"{where}: state holds NaN or inf (dim {int(bad[0])}); no action is made from it")
+    return s
+
+
 class ActionQueue:
     """The observation history and the action queue of one episode (module doc, steps 2-3).
 
@@ -79,10 +148,12 @@ class ActionQueue:
 
     obs_horizon: int = 1
     action_horizon: int = 1
+    ensemble_k: float | None = None    # temporal ensembling (see ensembled): None executes action_horizon per chunk
 
     def reset(self) -> None:
         self._hist: deque = deque(maxlen=self.obs_horizon)
         self._queue: deque = deque()
+        self._chunks: deque = deque()  # temporal ensembling: the chunks predicted at the last p steps, oldest first
 
     def next_action(self, obs, predict: Callable[[list], np.ndarray]) -> np.ndarray:
         """Append ``obs`` to the history; when the queue is empty, queue the first ``action_horizon`` actions of
@@ -92,9 +163,25 @@ class ActionQueue:
             self._hist.extend([obs] * self.obs_horizon)
         else:
             self._hist.append(obs)
+        if self.ensemble_k is not None:
+            return self.ensembled(predict(list(self._hist)))
         if not self._queue:
             self._queue.extend(predict(list(self._hist))[: self.action_horizon])
         return np.asarray(self._queue.popleft(), dtype=np.float32)
+
+    def ensembled(self, chunk: np.ndarray) -> np.ndarray:
+        """Temporal ensembling (ACT, Zhao et al. 2023; BAKU): the chunk (p, da) predicted now joins those of the
+        last p - 1 steps; the chunk predicted j steps ago proposes its action j for this step, and the n proposals,
+        oldest first (i = 0 .. n-1), are averaged with weights w_i = exp(-ensemble_k i) / sum_i exp(-ensemble_k i).
+        Returns (da,) float32."""
+        chunk = np.asarray(chunk, np.float64)
+        self._chunks.append(chunk)
+        while len(self._chunks) > len(chunk):
+            self._chunks.popleft()
+        n = len(self._chunks)
+        proposals = np.stack([c[n - 1 - i] for i, c in enumerate(self._chunks)])   # (n, da), oldest first
+        w = np.exp(-float(self.ensemble_k) * np.arange(n))
+        return ((w / w.sum())[:, None] * proposals).sum(0).astype(np.float32)
 
 
 class DeployedPolicy(ActionQueue):
@@ -107,6 +194,10 @@ class DeployedPolicy(ActionQueue):
         self.device = device
         c = model.config
         self.obs_horizon, self.action_horizon = c.obs_horizon, c.action_horizon
+        self.ensemble_k = float(c.ensemble_k) if getattr(c, "temporal_ensemble", False) else None
+        self.task_names = [str(t) for t in meta.get("task_names") or []]   # task-conditioned policies (baku)
+        self.task_instructions = [str(t) for t in meta.get("task_instructions") or self.task_names]
+        self.task = None
         self.proprio_dims = int(meta.get("proprio_dims", c.proprio_dims) or 0)
         hw = meta.get("image_size") or None
         self.image_hw = tuple(hw) if hw else None                     # (H, W) the encoder was trained on
@@ -138,6 +229,9 @@ class DeployedPolicy(ActionQueue):
         if self.proprio_dims and state is None:
             raise DynamoError(f"policy uses the first {self.proprio_dims} state dims: pass act(images, state=...)")
         used = state is not None and (emb is None or self.proprio_dims)
+        if used:
+            full = int(self.model.config.obs_dim) - self.proprio_dims if emb is None else None
+            state = check_state(state, dims=full if full and full > 0 else None, at_least=self.proprio_dims)
         s = torch.from_numpy(np.ascontiguousarray(state, np.float32).reshape(-1)) if used else None
         return feature_row(emb, s, self.proprio_dims).numpy().copy()          # a copy: never the caller's state
 
@@ -145,19 +239,35 @@ class DeployedPolicy(ActionQueue):
         """Goal-conditioned policies: the observation of the goal (e.g. a demo's last frame)."""
         self.goal = None if goal_obs is None else torch.as_tensor(self.featurize(goal_obs))[None]
 
+    def set_task(self, task) -> None:
+        """Task-conditioned policies: the task to do, as its index, name or instruction (policy.json's task_names /
+        task_instructions; :func:`dynamo.policies.tasks.resolve_task`); an unknown one is a DynamoError."""
+        from dynamo.policies.tasks import resolve_task
+
+        self.task = None if task is None else resolve_task(task, self.task_names, self.task_instructions)
+
     @torch.no_grad()
-    def act(self, obs, state=None) -> np.ndarray:
+    def act(self, obs, state=None, task=None) -> np.ndarray:
+        if task is not None:
+            self.set_task(task)
         return self.next_action(torch.as_tensor(self.featurize(obs, state)), self._predict)
 
     def _predict(self, hist: list[torch.Tensor]) -> np.ndarray:
         x = torch.stack(hist)[None].to(self.device)                            # (1, h, D)
         goal = self.goal.to(self.device) if self.goal is not None else None
+        if self.model.task_conditioned:
+            if self.task is None:
+                raise DynamoError(f"policy {self.name} is task-conditioned: give it a task first, set_task(index, name "
+                                  f"or instruction) or act(obs, task=...); tasks: {self.task_names}")
+            task = torch.tensor([self.task], device=self.device)
+            return self.model.act_chunk(x, goal, task)[0].cpu().numpy()      # (p, da)
         return self.model.act_chunk(x, goal)[0].cpu().numpy()                 # (p, da)
 
 
 def load_policy(path, device: str = "cpu") -> DeployedPolicy:
     path = Path(path)
     model, meta = load_model(path)
+    check_meta(meta, path / "policy.json")
     spec = meta.get("encoder", STATE)
     encoder = None
     if spec != STATE:

@@ -18,6 +18,7 @@ POLICIES = {
     "diffusion": ("dynamo.policies.diffusion.modeling", "DiffusionPolicy"),
     "mlp": ("dynamo.policies.mlp.modeling", "MLPPolicy"),
     "knn": ("dynamo.policies.knn.modeling", "KNNPolicy"),
+    "baku": ("dynamo.policies.baku.modeling", "BakuPolicy"),
 }
 
 

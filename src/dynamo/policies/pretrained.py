@@ -23,13 +23,13 @@ CONFIG = "policy.json"
 
 def save_policy(policy: Policy, out: str | Path, meta: dict | None = None) -> None:
     """``out``/policy.safetensors + ``out``/policy.json ({"policy", "config", **meta}); each file atomic."""
-    from safetensors.torch import save_file
+    from dynamo.utils import save_tensors
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     sd = {k: v.detach().cpu().contiguous().clone() for k, v in policy.state_dict().items()}
     with atomic_path(out / WEIGHTS) as tmp:
-        save_file(sd, str(tmp))
+        save_tensors(tmp, sd)
     write_json(out / CONFIG, {"policy": policy.name, "config": dataclasses.asdict(policy.config), **(meta or {})})
 
 
@@ -39,8 +39,8 @@ def read_policy_json(path: str | Path) -> dict:
         raise DynamoError(f"{path}: not a policy folder (no {CONFIG})")
     try:
         return json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise DynamoError(f"{p}: corrupt JSON ({e})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DynamoError(f"{p}: corrupt JSON ({str(e).splitlines()[0][:160]})") from None
 
 
 def load_model(path: str | Path) -> tuple[Policy, dict]:
@@ -50,7 +50,10 @@ def load_model(path: str | Path) -> tuple[Policy, dict]:
     meta = read_policy_json(path)
     if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict):
         raise DynamoError(f"{Path(path) / CONFIG}: not a policy config (no \"config\" object)")
-    cls = policy_class(meta.get("policy", "?"))
+    try:
+        cls = policy_class(meta.get("policy", "?"))
+    except DynamoError as e:
+        raise DynamoError(f"{Path(path) / CONFIG}: {e}") from None
     policy = cls(config_from_dict(cls.config_class, meta["config"], f"{Path(path) / CONFIG}: policy setting"))
     w = Path(path) / WEIGHTS
     if not w.is_file():

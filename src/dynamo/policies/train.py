@@ -20,7 +20,7 @@ from dynamo.data.features import store_features
 from dynamo.data.store import EpisodeStore
 from dynamo.data.windows import PolicyWindows
 from dynamo.errors import DynamoError
-from dynamo.outputs import building, check_output, input_paths
+from dynamo.outputs import building, check_output, input_paths, output_lock
 from dynamo.policies.base import Policy
 from dynamo.policies.factory import make_policy, make_policy_config
 from dynamo.policies.pretrained import save_policy
@@ -102,21 +102,32 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
     :mod:`dynamo.outputs`: ``out`` must be new, empty or an earlier train-policy output, and not inside ``data`` or
     the encoder's run; only the verb's own files in it are replaced). Returns the summary written into policy.json.
     """
+    with output_lock(out, "train-policy"):      # one writer of ``out`` at a time (the command line holds it already)
+        return _train_policy(data, encoder, policy, out, env, overrides, device, progress, tensorboard, preset)
+
+
+def _train_policy(data, encoder, policy, out, env, overrides, device, progress, tensorboard, preset) -> dict:
     check_output(out, verb="train-policy", inputs=input_paths(data, encoder), overwrite=True)
     store = EpisodeStore(data)
     if not store.has_action:
         raise DynamoError(f"{data}: no data/action to imitate")
     overrides = dict(overrides or {})
     cfg = make_policy_config(policy, preset or env, strict=preset is not None, **overrides)   # checked before encoding
+    tasks, text = _tasks_for(cfg, store, data, policy)
     t0 = time.time()
     feats, info = store_features(store, encoder, proprio_dims=cfg.proprio_dims, device=device, progress=progress)
     t_feat = time.time() - t0
     actions = store.array("action")
     preset = preset or env
     cfg.obs_dim, cfg.action_dim = int(feats.shape[1]), int(actions.shape[1])
+    if hasattr(cfg, "n_views"):              # policies with a token per view (baku): the state is one "view"
+        cfg.n_views = 1 if info.get("encoder") == "state" else int(store.n_views)
     seed_everything(cfg.seed)
     model = make_policy(policy, cfg)
-    windows = PolicyWindows(feats, actions, store.episode_ends, cfg.obs_horizon, cfg.pred_horizon)
+    if text is not None:
+        model.set_task_text(text)
+    windows = PolicyWindows(feats, actions, store.episode_ends, cfg.obs_horizon, cfg.pred_horizon,
+                            episode_tasks=None if tasks is None else tasks[0])
     out = Path(out)
     with building(out, "train-policy") as tmp:
         t1 = time.time()
@@ -127,5 +138,26 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
             "train_seconds": round(time.time() - t1, 2),
             "feature_seconds": round(t_feat, 2), "logs": {k: (v if isinstance(v, int) else float(v)) for k, v in logs.items()},
         }
+        if tasks is not None:                # what set_task / act(task=...) resolve against (dynamo.policies.tasks)
+            summary.update(task_names=tasks[1], task_instructions=tasks[2])
         save_policy(model, tmp, summary)
     return summary
+
+
+def _tasks_for(cfg, store, data, policy: str):
+    """(the store's task table, instruction embeddings or None) for a task-conditioned policy, else (None, None);
+    fills ``cfg.n_tasks`` (and ``task_text_dim``). A store without tasks is refused in one line."""
+    if not getattr(cfg, "task_conditioned", False):
+        return None, None
+    from dynamo.policies.tasks import encode_instructions, store_tasks
+
+    tasks = store_tasks(store)
+    if tasks is None:
+        raise DynamoError(f"{data}: the store has no tasks (meta/episode_tasks), which the task-conditioned {policy} "
+                          "policy needs: import a multi-task dataset, or --set task_conditioned=false")
+    cfg.n_tasks = len(tasks[1])
+    text = None
+    if getattr(cfg, "task_encoder", None):
+        text = encode_instructions(cfg.task_encoder, tasks[2])                     # (n_tasks, d_text)
+        cfg.task_text_dim = int(text.shape[1])
+    return tasks, text

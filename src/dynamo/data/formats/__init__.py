@@ -10,6 +10,10 @@ Each format module has a Source class, ``Source(src, cameras, action_key, state_
 ``Episode`` at a time (``image_size`` (h, w) or None: readers resize frames as they decode them). ``import_dataset`` streams those episodes through an ``EpisodeWriter``: memory
 holds one episode, the output appears at ``out`` only when every episode is written (the writer fills
 ``out.partial`` and renames it), and any error removes the partial folder.
+
+Tasks: a reader sets ``Episode.task`` (and ``instruction``) where its source names the episode's task (LeRobot's
+``tasks``, LIBERO's ``problem_info`` language instruction, a video folder's parent folder); the store then holds
+``meta/episode_tasks`` and the attrs ``task_names`` / ``task_instructions`` (:meth:`EpisodeStore.episode_tasks`).
 """
 
 from __future__ import annotations
@@ -90,6 +94,7 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
             attrs["source_fps"], attrs["fps"] = attrs["fps"], attrs["fps"] / every
     writer = EpisodeWriter(out, attrs=_jsonable(attrs), overwrite=overwrite)
     hw, steps, native = None, 0, None
+    tasks = _Tasks()
     try:
         with tqdm(total=source.n_episodes, unit="ep", desc=f"import {fmt}", disable=None if progress else True) as bar:
             for ep in source:
@@ -115,8 +120,10 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
                     raise DynamoError(f"{ep.name}: images are {tuple(views[0].shape[1:3])}, earlier episodes {hw}; "
                                       "pass --image-size S")
                 hw = tuple(views[0].shape[1:3])
+                meta = tasks.episode_meta(ep, writer.n_episodes)
                 try:
-                    writer.add_episode(np.stack(views, axis=1), state=ep.state, action=ep.action, **ep.extra)
+                    writer.add_episode(np.stack(views, axis=1), state=ep.state, action=ep.action, episode_meta=meta,
+                                       **ep.extra)
                 except DynamoError as e:
                     raise DynamoError(f"{ep.name}: {e}") from None
                 steps += len(views[0])
@@ -124,6 +131,8 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
                 bar.set_postfix(frames=steps, refresh=False)
         if writer.n_episodes == 0:
             raise DynamoError(f"{src}: no episodes")
+        if tasks.names:                                  # meta/episode_tasks indexes these (EpisodeStore.episode_tasks)
+            writer.root.attrs.update(task_names=list(tasks.names), task_instructions=list(tasks.instructions))
     except BaseException:
         writer.abort()
         raise
@@ -144,7 +153,33 @@ def _say(msg: str) -> None:
 def _every(ep: Episode, n: int) -> Episode:
     cut = (lambda x: None if x is None else x[::n])
     return Episode(name=ep.name, views=[v[::n] for v in ep.views], action=cut(ep.action), state=cut(ep.state),
-                   extra={k: v[::n] for k, v in ep.extra.items()})
+                   extra={k: v[::n] for k, v in ep.extra.items()}, task=ep.task, instruction=ep.instruction)
+
+
+class _Tasks:
+    """The tasks of an import, indexed in order of first appearance: ``names`` / ``instructions`` become the store's
+    attrs ``task_names`` / ``task_instructions`` and each episode's index its row of meta/episode_tasks. Every
+    episode has a task or none has (a store's task table covers all its episodes)."""
+
+    def __init__(self):
+        self.names: list[str] = []
+        self.instructions: list[str] = []
+        self.first: bool | None = None          # whether the first episode had a task
+
+    def episode_meta(self, ep: Episode, n_written: int) -> dict:
+        has = ep.task is not None
+        if self.first is None:
+            self.first = has
+        if has != self.first:
+            raise DynamoError(f"{ep.name}: {'has' if has else 'has no'} task ({ep.task!r}) but episode 0 "
+                              f"{'has none' if has else 'has one'}; a store holds a task for every episode or for none")
+        if not has:
+            return {}
+        name = str(ep.task)
+        if name not in self.names:
+            self.names.append(name)
+            self.instructions.append(str(ep.instruction) if ep.instruction else name.replace("_", " "))
+        return {"episode_tasks": np.int64(self.names.index(name))}
 
 
 def _jsonable(d: dict) -> dict:

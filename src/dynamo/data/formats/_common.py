@@ -22,6 +22,8 @@ class Episode:
     action: np.ndarray | None = None            # (T, da) float32
     state: np.ndarray | None = None             # (T, ds) float32
     extra: dict = field(default_factory=dict)   # further (T, k) arrays written as data/<key>
+    task: str | None = None                     # the episode's task (a name or an instruction); None: none given
+    instruction: str | None = None              # its language instruction, when the source names the task otherwise
 
     def check(self, cameras: list[str]) -> int:
         """The episode's length T; every view, the action and the state must agree on it."""
@@ -48,15 +50,47 @@ def split_keys(s: str | None) -> list[str] | None:
 
 
 def as_rows(x, where: str) -> np.ndarray:
-    """Any numeric (T,) / (T, ...) array -> (T, d) float32. A NaN or inf is refused, naming the first bad row."""
+    """Any numeric (T,) / (T, ...) array -> (T, d) float32. A NaN or inf is refused, naming the first bad row, and
+    so are rows of no values (a (T, 0) table: nothing to learn or act on)."""
     x = np.asarray(x)
     if x.dtype == object or not (np.issubdtype(x.dtype, np.number) or x.dtype == np.bool_):
         raise DynamoError(f"{where}: not a numeric array (dtype {x.dtype})")
     if x.ndim == 0:
         raise DynamoError(f"{where}: a single value, expected one row per step")
+    width = int(np.prod(x.shape[1:]))
+    if width == 0:
+        raise DynamoError(f"{where}: shape {tuple(x.shape)}, rows of no values (expected (T, d) with d >= 1)")
     x = x.astype(np.float32)
     refuse_non_finite(x, where)
-    return x.reshape(len(x), -1) if x.ndim != 2 else x
+    return x.reshape(len(x), width) if x.ndim != 2 else x
+
+
+def load_npy(path, mmap: bool = False) -> np.ndarray:
+    """A .npy file of numbers (``mmap``: memory-mapped, only its header read). Refused, naming the file: anything
+    that is not a .npy file (junk, a truncated header) and an array of Python objects (pickled data, which an
+    importer never loads)."""
+    from numpy.lib import format as npf
+
+    try:
+        with open(path, "rb") as f:
+            try:
+                version = npf.read_magic(f)
+            except ValueError:
+                raise DynamoError(f"{path}: not a .npy file (it does not start with the NumPy header)") from None
+            try:
+                read = npf.read_array_header_1_0 if version == (1, 0) else npf.read_array_header_2_0
+                _, _, dtype = read(f)
+            except ValueError as e:
+                raise DynamoError(f"{path}: corrupt .npy header ({e})") from None
+    except OSError as e:
+        raise DynamoError(f"{path}: unreadable ({e.strerror or e})") from None
+    if dtype.hasobject:
+        raise DynamoError(f"{path}: an array of Python objects (dtype {dtype}), i.e. pickled data, which is never "
+                          "loaded; expected numbers")
+    try:
+        return np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
+    except Exception as e:
+        raise DynamoError(f"{path}: unreadable .npy ({type(e).__name__}: {e})") from None
 
 
 def concat_rows(parts: list[np.ndarray]) -> np.ndarray | None:

@@ -26,6 +26,11 @@ Cameras are the image-like arrays (4-D, HWC or CHW, uint8); ``--cameras a,b`` na
 without the ``_image`` / ``_rgb`` suffix. ``--action-key`` defaults to ``actions``; ``--state-key``
 (comma list, concatenated) defaults to ``states`` when present, else all non-image observations
 concatenated in sorted key order. Images are stored as they are in the file (LIBERO's are upside down).
+
+Tasks (robomimic / LIBERO layout): a file whose ``data`` group carries LIBERO's ``problem_info`` (JSON with
+``language_instruction``) or a ``language_instruction`` attribute gives each of its demos that task, named by the file
+stem without ``_demo`` (LIBERO's file names); else a demo group's own ``language_instruction`` attribute is its task.
+Files that name none give no task.
 """
 
 from __future__ import annotations
@@ -54,6 +59,82 @@ def _is_image(ds) -> bool:
     return _is_array(ds) and looks_like_images(ds.shape, ds.dtype) and ds.dtype == np.uint8
 
 
+def member(parent, key: str, file):
+    """``parent[key]``, or None when there is no such link. Every member the importer uses is resolved here: a soft
+    link that dangles or loops, and an external link to a file that does not open, are refused naming the member
+    (h5py raises KeyError / RuntimeError, or ``key in parent`` says True for a link that leads nowhere)."""
+    where = f"{file}:{parent.name.rstrip('/')}/{key}"
+    h5 = _h5py()
+    try:
+        link = parent.get(key, getlink=True)
+    except Exception as e:  # a link on the way to a/b/c that does not resolve
+        raise DynamoError(f"{where}: does not resolve ({_why(e)})") from None
+    if link is None:
+        return None
+    try:
+        return parent[key]
+    except Exception as e:
+        if isinstance(link, h5.SoftLink):
+            what = (f"a soft link to {link.path} that leads back to itself (a link cycle)" if "too many links" in str(e)
+                    else f"a soft link to {link.path}, which does not resolve ({_why(e)})")
+        elif isinstance(link, h5.ExternalLink):
+            there = any(q.is_file() for q in (Path(file).parent / link.filename, Path(link.filename)))
+            what = (f"an external link to {link.filename}:{link.path}, which does not open "
+                    + (f"({_why(e)})" if there else f"(no file {link.filename} beside {Path(file).name})"))
+        else:
+            what = f"unreadable ({_why(e)})"
+        raise DynamoError(f"{where}: {what}") from None
+
+
+def _why(e: Exception) -> str:
+    return f"{type(e).__name__}: {str(e).strip(chr(34) + chr(39))}"
+
+
+def _group(parent, key: str, file, what: str):
+    """``parent[key]`` that must be a group (a demo / an episode): a dataset there is refused, naming it."""
+    g = member(parent, key, file)
+    if g is not None and not isinstance(g, _h5py().Group):
+        raise DynamoError(f"{file}:{g.name}: a dataset (shape {g.shape}, {g.dtype}), not {what}")
+    return g
+
+
+def _text(v) -> str | None:
+    """An HDF5 string attribute (str, bytes, a 1-element array of either) -> str; None / empty -> None."""
+    if v is None:
+        return None
+    if isinstance(v, np.ndarray):
+        v = v.reshape(-1)[0] if v.size else None
+    if isinstance(v, (bytes, np.bytes_)):
+        v = bytes(v).decode("utf-8", "replace")
+    v = str(v).strip() if v is not None else ""
+    return v or None
+
+
+def file_instruction(h, path) -> str | None:
+    """LIBERO's task of a file: ``data.attrs["problem_info"]`` (JSON with ``language_instruction``), or a plain
+    ``language_instruction`` attribute of ``data``; None when the file names no task."""
+    attrs = member(h, "data", path).attrs
+    info = _text(attrs.get("problem_info"))
+    if info:
+        import json
+
+        try:
+            d = json.loads(info)
+        except json.JSONDecodeError:
+            raise DynamoError(f"{path}:/data attribute problem_info is not JSON ({info[:60]!r})") from None
+        words = d.get("language_instruction") if isinstance(d, dict) else None
+        text = " ".join(map(str, words)) if isinstance(words, (list, tuple)) else _text(words)
+        if text:
+            return text
+    return _text(attrs.get("language_instruction"))
+
+
+def task_name(path) -> str:
+    """A LIBERO file's task name: its stem without the ``_demo`` suffix (put_the_bowl_on_the_plate_demo.hdf5)."""
+    stem = Path(path).stem
+    return stem[: -len("_demo")] if stem.endswith("_demo") else stem
+
+
 class _Steps:
     """One episode's arrays: ``group`` (demo / episode group or the file root) and ``obs`` (its
     observations group, or None), cut to steps [start, stop) of length T."""
@@ -70,8 +151,9 @@ class _Steps:
             if where is None or not hasattr(where, "keys"):
                 continue
             for s in suffixes:
-                if key + s in where and _is_array(where[key + s]):
-                    return where[key + s]
+                ds = member(where, key + s, self.file)
+                if ds is not None and _is_array(ds):
+                    return ds
         return None
 
     def read(self, ds, size=None) -> np.ndarray:
@@ -81,9 +163,14 @@ class _Steps:
         want = self.n_rows if self.n_rows is not None else self.T
         if n != want and not (self.final_obs and n == want + 1):
             raise DynamoError(f"{self.where(ds)}: {n} rows, but {self.key!r} has {want}")
-        if size is not None or _is_image(ds):
-            return read_frames(ds, self.start, self.start + self.T, size, self.where(ds))
-        return ds[self.start:self.start + self.T]
+        try:
+            if size is not None or _is_image(ds):
+                return read_frames(ds, self.start, self.start + self.T, size, self.where(ds))
+            return ds[self.start:self.start + self.T]
+        except DynamoError:
+            raise
+        except Exception as e:  # a corrupt chunk, a compression filter not installed here
+            raise DynamoError(f"{self.where(ds)}: unreadable ({_why(e)})") from None
 
     def where(self, ds) -> str:
         return f"{self.file}:{ds.name}"
@@ -94,7 +181,8 @@ class _Steps:
             return {}
         if _is_array(self.obs):
             return {"observations": self.obs}
-        return {k: self.obs[k] for k in sorted(self.obs.keys()) if _is_array(self.obs[k])}
+        arrays = {k: member(self.obs, k, self.file) for k in sorted(self.obs.keys())}
+        return {k: ds for k, ds in arrays.items() if _is_array(ds)}
 
 
 class HDF5Source:
@@ -138,7 +226,8 @@ class HDF5Source:
             raise DynamoError(f"{path}: not a readable HDF5 file ({type(e).__name__}: {e})") from None
 
     def _layout(self, h, path) -> str:
-        if "data" in h and hasattr(h["data"], "keys") and any(k.startswith("demo") for k in h["data"].keys()):
+        data = member(h, "data", path)
+        if data is not None and hasattr(data, "keys") and any(k.startswith("demo") for k in data.keys()):
             return "robomimic"
         if any(k.startswith("episode_") for k in h.keys()):
             return "minari"
@@ -150,23 +239,28 @@ class HDF5Source:
     def _episodes(self, h, path, layout):
         """Yield a _Steps per episode of one open file."""
         if layout == "robomimic":
-            demos = sorted((k for k in h["data"].keys() if k.startswith("demo")), key=natural_key)
+            data = member(h, "data", path)
+            demos = sorted((k for k in data.keys() if k.startswith("demo")), key=natural_key)
             for k in demos:
-                g = h["data"][k]
+                g = _group(data, k, path, "a demo group (data/demo_<n>/actions, obs/...)")
                 T = self._length(g, path)
-                yield _Steps(path, f"{path}:/data/{k}", g, g["obs"] if "obs" in g else None, T, key=self.action_keys[0])
+                yield _Steps(path, f"{path}:/data/{k}", g, member(g, "obs", path), T, key=self.action_keys[0])
         elif layout == "minari":
             for k in sorted((k for k in h.keys() if k.startswith("episode_")), key=natural_key):
-                g = h[k]
+                g = _group(h, k, path, "an episode group (episode_<n>/actions, observations)")
                 T = self._length(g, path)
-                yield _Steps(path, f"{path}:/{k}", g, g["observations"] if "observations" in g else None, T,
+                yield _Steps(path, f"{path}:/{k}", g, member(g, "observations", path), T,
                              final_obs=True, key=self.action_keys[0])
         else:
-            n = len(h["actions"])
+            acts = member(h, "actions", path)
+            if not _is_array(acts):
+                raise DynamoError(f"{path}:/actions: a group, expected the (N, da) array of actions")
+            n = len(acts)
             done = np.zeros(n, dtype=bool)
             for k in ("terminals", "timeouts"):
-                if k in h:
-                    d = np.asarray(h[k][:], dtype=bool).reshape(-1)
+                d = member(h, k, path)
+                if d is not None:
+                    d = np.asarray(d[:], dtype=bool).reshape(-1)
                     if len(d) != n:
                         raise DynamoError(f"{path}:/{k} has {len(d)} rows, /actions has {n}")
                     done |= d
@@ -175,17 +269,21 @@ class HDF5Source:
                 ends.append(n)
             s = 0
             for e, t in enumerate(ends):
-                yield _Steps(path, f"{path} (steps {s}:{t}, episode {e})", h, h["observations"], t - s, start=s,
-                             n_rows=n, key=self.action_keys[0])
+                yield _Steps(path, f"{path} (steps {s}:{t}, episode {e})", h, member(h, "observations", path), t - s,
+                             start=s, n_rows=n, key=self.action_keys[0])
                 s = t
 
     def _length(self, g, path) -> int:
         for k in self.action_keys:
-            if k in g and _is_array(g[k]):
-                return len(g[k])
-        if "obs" in g:
-            for k in g["obs"].keys():
-                return len(g["obs"][k])
+            ds = member(g, k, path)
+            if ds is not None and _is_array(ds):
+                return len(ds)
+        obs = member(g, "obs", path)
+        if obs is not None and hasattr(obs, "keys"):
+            for k in obs.keys():
+                ds = member(obs, k, path)
+                if _is_array(ds):
+                    return len(ds)
         raise DynamoError(f"{path}:{g.name}: no {self.action_keys[0]!r} array (--action-key)")
 
     def _scan(self, path):
@@ -237,7 +335,10 @@ class HDF5Source:
     def __iter__(self):
         for path, layout in zip(self.files, self.layouts):
             with self._open(path) as h:
+                file_task = file_instruction(h, path) if layout == "robomimic" else None
                 for st in self._episodes(h, path, layout):
+                    instr = _text(st.group.attrs.get("language_instruction")) if layout == "robomimic" else None
+                    task = (task_name(path), file_task) if file_task else (instr, instr) if instr else (None, None)
                     views = []
                     for c in self.cameras:
                         ds = st.find(c)
@@ -252,4 +353,5 @@ class HDF5Source:
                             raise DynamoError(f"{st.name}: no {k!r} array (--state-key)")
                     action = concat_rows([as_rows(st.read(st.find(k)), st.where(st.find(k))) for k in self.action_keys])
                     state = self._state(st, set(self.cameras))
-                    yield Episode(name=st.name, views=views, action=action, state=state)
+                    yield Episode(name=st.name, views=views, action=action, state=state, task=task[0],
+                                  instruction=task[1])

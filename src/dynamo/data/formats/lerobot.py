@@ -24,6 +24,10 @@ start), ``index``, ``task_index`` and the features (``action``, ``observation.st
 feature is a struct {bytes, path} of an encoded PNG/JPEG). The frame of a ``video`` camera for a row is
 the one at ``timestamp`` (v2) or ``from_timestamp + timestamp`` (v3) in its mp4; we take the nearest
 decoded frame and reject any farther than half a frame period.
+
+Tasks: an episode's task is the first string of its ``tasks`` (meta/episodes), else the task of its first row's
+``task_index`` in ``meta/tasks.jsonl`` (v2) / ``meta/tasks.parquet`` (v3); the LeRobot task string is both the
+store's task name and its instruction.
 """
 
 from __future__ import annotations
@@ -109,6 +113,7 @@ class LeRobotSource:
         self.episodes = self._episode_table()
         self.n_episodes = len(self.episodes)
         self.attrs = {"fps": self.fps, "codebase_version": self.version}
+        self.task_table = self._task_table()   # task_index -> task string (meta/tasks.jsonl or tasks.parquet)
         self._cache = (None, None)  # (path, table) of the v3 data file being read
 
     # ---- metadata -------------------------------------------------------------------------------
@@ -215,6 +220,56 @@ class LeRobotSource:
                 raise DynamoError(f"{files[0]}: no column {k!r}")
         return self._check_rows(rows, files[0], need[1:])
 
+    def _task_table(self) -> dict[int, str]:
+        """{task_index: task} from meta/tasks.jsonl (v2: {"task_index", "task"} per line) or meta/tasks.parquet (v3:
+        a task_index column beside the task strings, pandas' index); {} when neither is there."""
+        jl, pqf = self.root / "meta" / "tasks.jsonl", self.root / "meta" / "tasks.parquet"
+        rows = []
+        if jl.exists():
+            for i, line in enumerate(jl.read_text().splitlines()):
+                if line.strip():
+                    try:
+                        rows.append(json.loads(line))
+                    except json.JSONDecodeError as e:
+                        raise DynamoError(f"{jl}: line {i + 1} is not JSON ({e})") from None
+            where = jl
+        elif pqf.exists():
+            _, _, pq = _pa()
+            try:
+                t = pq.read_table(pqf)
+            except Exception as e:
+                raise DynamoError(f"{pqf}: unreadable parquet ({type(e).__name__}: {e})") from None
+            cols = t.column_names
+            text = [c for c in ("task", "__index_level_0__") if c in cols] or [
+                c for c in cols if c != "task_index" and str(t.schema.field(c).type) in ("string", "large_string")]
+            if "task_index" not in cols or not text:
+                raise DynamoError(f"{pqf}: expected a task_index column and a column of task strings, got {cols}")
+            rows = [{"task_index": r["task_index"], "task": r[text[0]]}
+                    for r in t.select(["task_index", text[0]]).to_pylist()]
+            where = pqf
+        out = {}
+        for i, r in enumerate(rows):
+            k, task = (r.get("task_index"), r.get("task")) if isinstance(r, dict) else (None, None)
+            if isinstance(k, bool) or not isinstance(k, int) or not isinstance(task, str):
+                raise DynamoError(f"{where}: row {i}: expected an integer 'task_index' and a 'task' string, got {r!r}")
+            out[k] = task
+        return out
+
+    def _task(self, ep: dict, table) -> str | None:
+        """The episode's task: the first of meta/episodes' ``tasks``, else its first row's ``task_index`` looked up."""
+        tasks = ep.get("tasks")
+        if isinstance(tasks, str) and tasks:
+            return tasks
+        if isinstance(tasks, (list, tuple)) and tasks and isinstance(tasks[0], str):
+            return tasks[0]
+        if "task_index" in table.column_names and len(table) and self.task_table:
+            k = int(table["task_index"][0].as_py())
+            if k not in self.task_table:
+                raise DynamoError(f"{self.root / 'meta'}: episode {int(ep['episode_index'])} has task_index {k}, "
+                                  f"which the task table lacks (known: {sorted(self.task_table)})")
+            return self.task_table[k]
+        return None
+
     def _path(self, template_key: str, **kw) -> Path:
         template = self.info[template_key]
         try:
@@ -266,10 +321,10 @@ class LeRobotSource:
             names = pq.read_schema(path).names
         except Exception as e:
             raise DynamoError(f"{path}: unreadable parquet ({type(e).__name__}: {e})") from None
-        want = ["episode_index", "frame_index", "timestamp", *self.action_keys, *self.state_keys,
+        want = ["episode_index", "frame_index", "timestamp", "task_index", *self.action_keys, *self.state_keys,
                 *[c for c in self.cameras if self.features[c]["dtype"] == "image"]]
         for k in want:
-            if k not in names and k not in ("episode_index", "frame_index", "timestamp"):
+            if k not in names and k not in ("episode_index", "frame_index", "timestamp", "task_index"):
                 raise DynamoError(f"{path}: no column {k!r} (columns: {names})")
         try:
             return pq.read_table(path, columns=[k for k in dict.fromkeys(want) if k in names])
@@ -317,5 +372,7 @@ class LeRobotSource:
             views = [self._camera(c, ep, path, table) for c in self.cameras]
             action = concat_rows([column_rows(table[k], f"{path}: column {k!r}") for k in self.action_keys])
             state = concat_rows([column_rows(table[k], f"{path}: column {k!r}") for k in self.state_keys])
-            yield Episode(name=f"{path} (episode {int(ep['episode_index'])})", views=views, action=action, state=state)
+            task = self._task(ep, table)
+            yield Episode(name=f"{path} (episode {int(ep['episode_index'])})", views=views, action=action, state=state,
+                          task=task, instruction=task)
         self._cache = (None, None)

@@ -4,7 +4,9 @@ Expected tree (the path for real-robot recordings such as the paper's Allegro an
 
     SRC/
       <episode>/                    one folder per episode, at any depth (SRC/<task>/<demo>/ works too):
-                                    an episode folder is one holding an actions file; sorted naturally
+                                    an episode folder is one holding an actions file; sorted naturally.
+                                    When every episode folder lies below SRC in a folder of its own, that
+                                    folder's name is the episode's task (instruction: its name, _ as spaces)
         actions.npy | actions.csv   (T, da) one row per frame         (--action-key: file stem(s))
         states.npy  | states.csv    (T, ds) optional                   (--state-key: file stem(s))
         <camera>.mp4                a camera as a video (.mp4 .avi .mov .mkv .webm), or
@@ -39,7 +41,8 @@ import numpy as np
 
 from dynamo.errors import DynamoError
 from dynamo.data.images import resize_frame, to_uint8_rgb
-from dynamo.data.formats._common import Episode, as_rows, concat_rows, natural_key, read_image_file, split_keys
+from dynamo.data.formats._common import (Episode, as_rows, concat_rows, load_npy, natural_key, read_image_file,
+                                         split_keys)
 
 VIDEO_EXTS = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp")
@@ -164,11 +167,7 @@ def read_table(path) -> np.ndarray:
     """actions/states file (.npy or .csv) -> (T, d) float32."""
     path = Path(path)
     if path.suffix == ".npy":
-        try:
-            x = np.load(path, allow_pickle=False)
-        except Exception as e:
-            raise DynamoError(f"{path}: unreadable .npy ({type(e).__name__}: {e})") from None
-        return as_rows(x, str(path))
+        return as_rows(load_npy(path), str(path))
     return _read_csv(path)[0]
 
 
@@ -195,7 +194,7 @@ def _read_csv(path: Path):
         if times:  # re-read the time column in float64: wall-clock seconds do not fit float32
             clock = np.array([float(ln.split(",")[times[0]]) for ln in body], dtype=np.float64)
         x = x[:, [i for i, n in enumerate(names) if n not in CLOCK_COLUMNS]]
-    return x, clock
+    return as_rows(x, str(path)), clock
 
 
 def _table(ep_dir: Path, stem: str) -> Path | None:
@@ -206,9 +205,9 @@ def _table(ep_dir: Path, stem: str) -> Path | None:
 
 
 def _load_frame_array(p: Path) -> np.ndarray:
+    if p.suffix == ".npy":
+        return load_npy(p)
     try:
-        if p.suffix == ".npy":
-            return np.load(p, allow_pickle=False)
         import torch
 
         return torch.load(p, map_location="cpu", weights_only=True).numpy()
@@ -216,8 +215,10 @@ def _load_frame_array(p: Path) -> np.ndarray:
         raise DynamoError(f"{p}: unreadable frame array ({type(e).__name__}: {e})") from None
 
 
-def _cameras_in(ep_dir: Path, table_stems: set[str]) -> dict[str, Path]:
-    """camera name -> its file or folder; lossless forms win over video."""
+def _cameras_in(ep_dir: Path, table_stems: set[str], only=None) -> dict[str, Path]:
+    """camera name -> its file or folder; lossless forms win over video. Every .npy that is not a table is looked
+    at (its header: frames are 4-D), and one that is not a numeric .npy is refused; with ``only`` (--cameras), only
+    the .npy files of those cameras."""
     rank, cams = {}, {}
     for p in ep_dir.iterdir():
         ext = p.suffix.lower()
@@ -226,7 +227,9 @@ def _cameras_in(ep_dir: Path, table_stems: set[str]) -> dict[str, Path]:
         elif p.is_file() and ext in VIDEO_EXTS:
             name, r = p.stem, 2
         elif p.is_file() and ext in FRAME_ARRAY_EXTS and p.stem not in table_stems:
-            if ext == ".npy" and len(np.load(p, mmap_mode="r", allow_pickle=False).shape) != 4:
+            if only is not None and p.stem not in only:
+                continue
+            if ext == ".npy" and load_npy(p, mmap=True).ndim != 4:
                 continue  # a per-step table (states, proprioception), not frames
             name, r = p.stem, 0
         else:
@@ -242,7 +245,13 @@ def _read_camera(p: Path, size):
     clock = read_clock(p)
     if p.is_dir():
         files = sorted((q for q in p.iterdir() if q.suffix.lower() in IMAGE_EXTS), key=lambda q: natural_key(q.name))
-        return np.stack([resize_frame(read_image_file(q), size) for q in files]), clock
+        frames = [resize_frame(read_image_file(q), size) for q in files]
+        for q, f in zip(files, frames):
+            if f.shape != frames[0].shape:
+                raise DynamoError(f"{q}: a {f.shape[0]}x{f.shape[1]} image, but {files[0].name} is "
+                                  f"{frames[0].shape[0]}x{frames[0].shape[1]}: a camera's frames share one size "
+                                  "(or pass --image-size S to resize them all)")
+        return np.stack(frames), clock
     if p.suffix.lower() in FRAME_ARRAY_EXTS:
         from dynamo.data.images import resize_frames
 
@@ -335,7 +344,8 @@ class VideoFolderSource:
         if self.state_stems is None:
             self.state_stems = [s for s in ("states", "state") if _table(first, s)][:1]
         table_stems = set(self.action_stems + self.state_stems)
-        found = _cameras_in(first, table_stems)
+        self.wanted = split_keys(cameras)   # --cameras: only their files are read; else every .npy is looked at
+        found = _cameras_in(first, table_stems, self.wanted)
         if not found:
             raise DynamoError(f"{first}: no camera (expected <camera>.mp4, <camera>/ images or <camera>.npy frames)")
         self.cameras = split_keys(cameras) or sorted(found, key=natural_key)
@@ -344,6 +354,9 @@ class VideoFolderSource:
             raise DynamoError(f"{first}: camera {missing[0]!r} is not there (found: {sorted(found)})")
         self.n_episodes = len(self.episode_dirs)
         self.attrs = {"action_files": self.action_stems, "state_files": self.state_stems}
+        # SRC/<task>/<demo>/: the parent folder names the task, when every episode folder has one below SRC
+        nested = all(d.parent != self.root for d in self.episode_dirs)
+        self.tasks = [d.parent.name if nested else None for d in self.episode_dirs]
 
     def _tables(self, d: Path, stems: list[str], what: str):
         out = []
@@ -356,10 +369,10 @@ class VideoFolderSource:
 
     def __iter__(self):
         table_stems = set(self.action_stems + self.state_stems)
-        for d in self.episode_dirs:
+        for d, task in zip(self.episode_dirs, self.tasks):
             actions = self._tables(d, self.action_stems, "action")
             states = self._tables(d, self.state_stems, "state")
-            found = _cameras_in(d, table_stems)
+            found = _cameras_in(d, table_stems, self.wanted)
             views, streams = [], []
             for c in self.cameras:
                 if c not in found:
@@ -373,4 +386,4 @@ class VideoFolderSource:
             views = [v[i] for v, i in zip(views, idx[:V])]
             tables = [x[i] for (_, x, _), i in zip(actions + states, idx[V:])]
             yield Episode(name=str(d), views=views, action=concat_rows(tables[:len(actions)]),
-                          state=concat_rows(tables[len(actions):]))
+                          state=concat_rows(tables[len(actions):]), task=task)

@@ -25,14 +25,12 @@ from dynamo.data.formats._common import Episode, as_rows, concat_rows, looks_lik
 
 
 def _open_group(src: Path):
-    import zarr
-
     if not src.exists():
         raise DynamoError(f"{src}: no such zarr dataset")
-    from dynamo.data.store import missing_chunk
+    from dynamo.data.store import missing_chunk, open_group
 
     try:
-        root = zarr.open_group(str(src), mode="r")
+        root = open_group(src)   # its metadata checked: bad JSON, a codec not installed here
         data, ends_arr = root["data"], root["meta"]["episode_ends"]
         if ends_arr.ndim == 1:
             missing_chunk(ends_arr, ends_arr.shape[0], f"{src}/meta/episode_ends")
