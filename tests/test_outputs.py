@@ -161,3 +161,17 @@ def test_collect_rerun_into_its_own_store_and_an_empty_folder(tmp_path, capsys):
     assert main(args) == 0 and read_marker(tmp_path / "d")["verb"] == "collect"
     capsys.readouterr()
     assert main(args) == 0 and "already complete" in capsys.readouterr().out
+
+
+def test_a_lock_file_in_the_folder_is_not_a_foreign_file(tmp_path):
+    """An output lock inside the folder (this process's, for --out inside --video, or a killed one's) is dynamo's
+    bookkeeping, not the user's file; any other file still makes the folder foreign."""
+    from dynamo.outputs import check_output
+
+    vid = tmp_path / "vid"
+    vid.mkdir()
+    (vid / ".eval.json.lock").write_text(json.dumps({"verb": "eval", "pid": 999999}))
+    assert check_output(vid, verb="eval", lock=False) == "empty"
+    (vid / ".notes.lock").write_text("my own file")
+    with pytest.raises(DynamoError, match="holds files dynamo did not write"):
+        check_output(vid, verb="eval", lock=False)

@@ -170,7 +170,19 @@ def own_entries(folder) -> set[str]:
 
 
 def _entries(folder: Path) -> set[str]:
-    return {p.name for p in folder.iterdir()} - {MARKER}
+    """The folder's entries but dynamo's own bookkeeping: its marker, and output locks (``.NAME.lock`` holding
+    dynamo's ``{"verb", "pid"}``: this process's, as when ``--out`` lies inside ``--video``, or a killed one's)."""
+    return {p.name for p in folder.iterdir() if not _is_lock_file(p)} - {MARKER}
+
+
+def _is_lock_file(p: Path) -> bool:
+    if not (p.name.startswith(".") and p.name.endswith(".lock") and p.is_file()):
+        return False
+    try:
+        d = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(d, dict) and set(d) == {"verb", "pid"}
 
 
 def _resolved(p) -> Path:
