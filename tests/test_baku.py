@@ -202,6 +202,51 @@ def test_rollout_hands_each_episode_its_task(monkeypatch):
     assert _TaskPolicy.seen == want and [e["task"] for e in r["episodes"]] == want
 
 
+def _named_task_module(tasks=("b", "a", "b")):
+    """A stand-in env module whose expert_episode names each episode's task (as the kitchen's does: no fixed table)
+    from its seed; ``None`` entries have no task."""
+    import types
+
+    def expert_episode(seed, image_size):
+        T, task = 2 + seed % 3, tasks[seed % len(tasks)]
+        ep = {"frames": np.full((T, 1, image_size, image_size, 3), seed % 251, np.uint8),
+              "state": np.full((T, 3), seed, np.float32), "action": np.zeros((T, 2), np.float32), "success": True,
+              "metrics": {"success": True}}
+        return ep if task is None else {**ep, "task": f"task {task}", "instruction": f"do {task}"}
+
+    return types.SimpleNamespace(expert_episode=expert_episode)
+
+
+def _collect_named(monkeypatch, module):
+    from dynamo.envs import collect as C
+
+    monkeypatch.setattr(C, "env_module", lambda name: module)
+    monkeypatch.setattr(C, "_episode", lambda m, seed, size: (seed, module.expert_episode(seed, size)))
+    return lambda out, n=3: C.collect("toy", n, image_size=4, out=out, progress=False)
+
+
+def test_collect_indexes_named_tasks_by_first_appearance_and_resumes_them(tmp_path, monkeypatch):
+    """`collect` of an env whose episodes name their task: the table is the distinct tasks in order of first
+    appearance; killed at any of its writes and rerun, the store (the attrs holding the table included) is the
+    same file for file as an uninterrupted collection."""
+    from kill_points import kill_anywhere_then_rerun
+
+    from dynamo.policies.tasks import store_tasks
+
+    run = _collect_named(monkeypatch, _named_task_module())
+    index, names, instructions = store_tasks(run(tmp_path / "once.zarr"))
+    assert names == ["task b", "task a"] and instructions == ["do b", "do a"] and list(index) == [0, 1, 0]
+    for store in kill_anywhere_then_rerun(monkeypatch, tmp_path, lambda out: run(out, 2)):
+        got = store_tasks(store)
+        assert list(got[0]) == [0, 1] and got[1:] == (names, instructions)
+
+
+def test_collect_refuses_episodes_with_and_without_a_task(tmp_path, monkeypatch):
+    run = _collect_named(monkeypatch, _named_task_module(("a", None)))
+    with pytest.raises(DynamoError, match="seed 1 has no task"):
+        run(tmp_path / "mixed.zarr", 2)
+
+
 def test_multitask_lerobot_imports_with_tasks(tmp_path):
     """(c) a multi-task LeRobot dataset (v2.1: episodes.jsonl; v3.0: tasks.parquet + task_index) keeps its tasks."""
     pytest.importorskip("pyarrow")

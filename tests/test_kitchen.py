@@ -1,5 +1,6 @@
 """Franka Kitchen on plain mujoco: env contract, seeded resets, D4RL completion rule, the paper's metric, the
-scripted expert completing its 4 planned tasks, and a random policy completing none."""
+scripted expert completing its 4 planned tasks, a random policy completing none, and each episode's task order
+(in a collected store; handed to a task-conditioned policy at evaluation)."""
 
 import os
 
@@ -192,3 +193,106 @@ def test_rendering_then_an_optimiser_does_not_crash():
             "print('ok')\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-500:]
+
+
+# ---- tasks: a collected store's task table, task-conditioned evaluation --------------------------------------------
+def test_collect_records_each_episodes_task_order(tmp_path, monkeypatch):
+    """`collect kitchen`: each episode's task is its planned order (name 'a, b, c, d', instruction 'a, then b, ...'),
+    indexed into the store's table of the orders it holds (first appearance; a repeat: tests/test_baku.py)."""
+    from dynamo.data.store import EpisodeStore
+    from dynamo.envs import collect as C
+    from dynamo.policies.tasks import store_tasks
+
+    make = kt.make_env
+    monkeypatch.setattr(kt, "make_env", lambda **kw: make(**{**kw, "render": False}))    # the tasks need no pixels
+    C.collect("kitchen", 2, image_size=16, seed=0, out=tmp_path / "k.zarr", progress=False)
+    store = EpisodeStore(tmp_path / "k.zarr")
+    orders = [kt.tasks_for_seed(int(s)) for s in store.root["meta"]["episode_seeds"][:]]
+    assert orders == [kt.tasks_for_seed(0), kt.tasks_for_seed(1)] and orders[0] != orders[1]
+    index, names, instructions = store_tasks(store)
+    assert list(index) == [0, 1] and names == [", ".join(o) for o in orders]
+    assert instructions == [", then ".join(o) for o in orders] and kt.task_order(instructions[1]) == orders[1]
+
+
+class _Recorder:
+    """A policy on the state (no encoder: the harness turns pixels off) recording, at each reset, the task it was
+    given and the order the env planned; it acts as the scripted expert on its first task only, else stands still."""
+
+    encoder = None
+    task = None
+    task_names = [kt.task_name(kt.tasks_for_seed(s)) for s in (0, 1, 2)]
+    log: list = []
+
+    def bind_env(self, env):
+        self.env, self.expert = env, kt.make_expert(env)
+
+    def reset(self):
+        _Recorder.log.append((self.task, kt.task_name(self.env.tasks)))
+        self.expert.reset()
+
+    def act(self, obs):
+        return self.expert.act(obs) if self.task == self.task_names[0] else np.zeros(9, np.float32)
+
+
+class _OrderPolicy(_Recorder):
+    """Task-conditioned (``model.task_conditioned`` and ``set_task``), as a loaded BAKU policy is."""
+
+    model = type("Model", (), {"task_conditioned": True})()
+
+    def set_task(self, task):
+        self.task = task
+
+
+def test_task_conditioned_eval_cycles_through_the_policys_orders():
+    """Episode i is reset into the policy's task i % n (not its seed's order) and the policy is told that task; the
+    summary reports each task's numbers beside the overall ones (the expert does task 0's first sub-task in 35
+    steps, the others stand still)."""
+    from dynamo.eval import rollout
+
+    _Recorder.log = []
+    r = rollout.evaluate("kitchen", _OrderPolicy, episodes=4, image_size=16, max_steps=60, progress=False)
+    names = _OrderPolicy.task_names
+    want = [names[i % 3] for i in range(4)]
+    assert _Recorder.log == list(zip(want, want)) and [e["task"] for e in r["episodes"]] == want
+    assert want != [kt.task_name(kt.tasks_for_seed(rollout.eval_seed(0, i))) for i in range(4)]
+    first = kt.task_order(names[0])[0]
+    assert [e["completed"] for e in r["episodes"]] == [[first], [], [], [first]]
+    s = r["summary"]
+    assert list(s["per_task"]) == names and [t["episodes"] for t in s["per_task"].values()] == [2, 1, 1]
+    assert [t["tasks_completed_mean"] for t in s["per_task"].values()] == [1.0, 0.0, 0.0]
+    assert all(t["success_rate"] == 0.0 for t in s["per_task"].values())
+    assert s["tasks_completed_mean"] == 0.5 and s["episodes"] == 4
+
+
+def test_eval_without_task_conditioning_keeps_the_seeds_order():
+    from dynamo.eval import rollout
+
+    _Recorder.log = []
+    r = rollout.evaluate("kitchen", _Recorder, episodes=2, image_size=16, max_steps=3, progress=False)
+    seeds_orders = [kt.task_name(kt.tasks_for_seed(rollout.eval_seed(0, i))) for i in range(2)]
+    assert _Recorder.log == [(None, o) for o in seeds_orders]
+    assert "per_task" not in r["summary"] and not any("task" in e for e in r["episodes"])
+    assert kt.episode_task(kt.make_env(image_size=16, render=False), rollout.eval_seed(0, 1)) == seeds_orders[1]
+
+
+class _NotKitchenPolicy(_OrderPolicy):
+    task_names = [_OrderPolicy.task_names[0], "push_left"]
+
+    def bind_env(self, env):
+        self.env = env
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_policy_tasks_that_are_not_kitchen_orders_are_one_line(workers, capsys, monkeypatch):
+    """A task-conditioned policy trained on other tasks: `dynamo eval --env kitchen` names the task in one line
+    (from a worker process too) before any episode runs."""
+    from dynamo.cli import main
+    from dynamo.eval import rollout
+
+    _Recorder.log = []
+    monkeypatch.setattr(rollout, "policy_factory", lambda spec, env: (_NotKitchenPolicy, "stub", None, "kitchen"))
+    rc = main(["eval", "--policy", "stub", "--env", "kitchen", "--episodes", "2", "--workers", str(workers),
+               "--image-size", "16", "--max-steps", "3", "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert "'push_left' is not a kitchen task order" in err and "Traceback" not in err and not _Recorder.log

@@ -15,7 +15,8 @@ def add_parser(sub):
     p.add_argument("--policy", required=True, help="expert | random | a policy folder (dynamo train-policy output)")
     p.add_argument("--env", default=None,
                    help="environment name (pusht, blockpush, kitchen, libero_goal, toy; default: the policy's training env, "
-                        "else pusht); libero_goal: episode i has goal i %% 10, so --episodes 100 is 10 per goal")
+                        "else pusht); libero_goal: episode i has goal i %% 10, so --episodes 100 is 10 per goal; "
+                        "kitchen with a task-conditioned policy: episode i does its task i %% n (its trained orders)")
     p.add_argument("--episodes", type=int, default=100, help="number of seeded rollouts (the paper: 100)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed S: episode i uses env seed 10**9 + S*100000 + i")
@@ -68,7 +69,9 @@ def run(args) -> int:
     hist = (", tasks 0-4: " + " ".join(f"{h:.2f}" for h in s["tasks_completed_hist"])) if "tasks_completed_hist" in s else ""
     print(f"{args.env} / {name}: " + ", ".join(f"{k} {s[k]:.3f}" for k in keys) + hist
           + f" over {s['episodes']} episodes ({s['env_steps_per_s']:.0f} env steps/s)")
-    for goal, rate in (s.get("success_per_goal") or {}).items():
+    for task, t in (s.get("per_task") or {}).items():      # a task-conditioned policy's episodes, by task
+        print(f"  {task}: " + ", ".join(f"{k} {t[k]:.3f}" for k in keys if k in t) + f" over {t['episodes']} episodes")
+    for goal, rate in ({} if s.get("per_task") else s.get("success_per_goal") or {}).items():
         print(f"  {goal}: {rate:.2f}")
     if args.json:
         print_json(s)

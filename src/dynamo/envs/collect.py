@@ -5,8 +5,10 @@ Each env module's ``expert_episode`` runs its expert through the one episode loo
 state, action: frame/state t is what action t was chosen from, plus the terminal frame its ``TERMINAL_ACTION``
 declares), ``success`` and ``metrics``, and optionally ``episode_meta`` ({key: scalar}, stored as meta/<key>: a
 multi-task env's ``episode_tasks``, the index of the episode's task in the module's ``TASK_NAMES`` /
-``TASK_INSTRUCTIONS``, which the store's attrs ``task_names`` / ``task_instructions`` list). A candidate is kept when
-``success`` is true.
+``TASK_INSTRUCTIONS``, which the store's attrs ``task_names`` / ``task_instructions`` list). A module without such a
+fixed table may instead name each episode's task, ``task`` (and ``instruction``; the kitchen: the episode's order of 4
+sub-tasks, one of 840): the store's table is then the distinct tasks in order of first appearance, as the importers
+build theirs (:class:`_TaskTable`). A candidate is kept when ``success`` is true.
 
 Seeds. Candidate episode ``i`` (i = 0, 1, 2, ...) of a collection with seed K runs the expert on env seed
 ``K * SEED_STRIDE + i``. Only successful episodes are kept: a failed candidate is dropped and the next
@@ -101,7 +103,15 @@ def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_c
                           "choose another --out")
     max_candidates = int(max_candidates or 3 * episodes + 20)
 
+    table = None if "task_names" in attrs else _TaskTable.of_partial(out, attrs)   # episodes may name their task
+    if table is not None and table.names:
+        if _resumable(out, {**attrs, **table.attrs()}):  # the partial's table so far: part of the attrs it resumes with
+            attrs = {**attrs, **table.attrs()}
+        else:
+            table = _TaskTable()
     writer = EpisodeWriter(out, attrs=attrs, resume=_resumable(out, attrs))  # refuses a partial with other attrs
+    if table is not None:
+        table.keep_committed(writer)
     n_done = writer.n_episodes   # the committed episodes; each one's seed is in meta/episode_seeds
     if n_done > episodes:
         raise DynamoError(f"{writer.tmp}: a partial collection already holds {n_done} > {episodes} episodes; "
@@ -119,8 +129,10 @@ def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_c
                 bar.set_postfix(failed=failed, tried=tried)
                 continue
             bar.set_postfix(failed=failed, tried=tried, refresh=False)
-            writer.add_episode(frames=ep["frames"], state=ep.get("state"), action=ep.get("action"),
-                               episode_meta={"episode_seeds": np.int64(ep_seed), **ep.get("episode_meta", {})})
+            meta = {"episode_seeds": np.int64(ep_seed), **ep.get("episode_meta", {})}
+            if table is not None:
+                meta.update(table.episode_meta(ep, ep_seed, writer))
+            writer.add_episode(frames=ep["frames"], state=ep.get("state"), action=ep.get("action"), episode_meta=meta)
             bar.update(1)
             if on_episode is not None:
                 on_episode(writer.n_episodes, ep)
@@ -173,6 +185,76 @@ def _episodes_in_order(module: str, seed: int, start: int, image_size: int, work
         finally:
             for f in window:
                 f.cancel()
+
+
+class _TaskTable:
+    """The task table of a collection whose episodes name their task (``task`` / ``instruction`` of expert_episode):
+    the distinct tasks in order of first appearance, in seed order, so the same for any number of workers.
+
+    A new task goes into the store's attrs ``task_names`` / ``task_instructions`` just *before* the first episode
+    that has it is written, so every committed episode's index is in the attrs; a resumed collection reads the table
+    back from its partial store and cuts it to the tasks its committed episodes use (a kill between the two writes
+    leaves one task too many). Every episode has a task or none has (a store's table covers all its episodes)."""
+
+    def __init__(self, names=(), instructions=()):
+        self.names, self.instructions = list(names), list(instructions)
+        self.first: bool | None = None         # whether the first episode had a task
+
+    @classmethod
+    def of_partial(cls, out: Path, attrs: dict) -> _TaskTable:
+        """The table of ``<out>.partial`` when it is this collection's (its other attrs match ``attrs``), else empty."""
+        tmp = partial_path(out)
+        if not tmp.exists():
+            return cls()
+        try:
+            have = dict(_zarr_group(tmp).attrs)
+        except Exception:  # not readable: EpisodeWriter decides what to do with it
+            return cls()
+        names, instr = have.pop("task_names", None), have.pop("task_instructions", None)
+        if not names or attrs_differ(have, attrs) is not None:
+            return cls()
+        return cls(names, instr or names)
+
+    def attrs(self) -> dict:
+        return {"task_names": list(self.names), "task_instructions": list(self.instructions)}
+
+    def keep_committed(self, writer: EpisodeWriter) -> None:
+        """Cut a resumed table to the tasks of the writer's committed episodes (all of them when there are none)."""
+        meta = writer.root["meta"]
+        n = writer.n_episodes
+        used = np.asarray(meta["episode_tasks"][:n]) if n and "episode_tasks" in meta else np.zeros(0, np.int64)
+        self.first = bool(len(used)) if n else None
+        keep = int(used.max()) + 1 if len(used) else 0
+        if keep < len(self.names):
+            self.names, self.instructions = self.names[:keep], self.instructions[:keep]
+            self._write(writer)
+
+    def _write(self, writer: EpisodeWriter) -> None:
+        if self.names:
+            writer.root.attrs.update(self.attrs())
+        else:
+            for k in ("task_names", "task_instructions"):
+                if k in writer.root.attrs:
+                    del writer.root.attrs[k]
+
+    def episode_meta(self, ep: dict, seed: int, writer: EpisodeWriter) -> dict:
+        """{"episode_tasks": index} of episode ``ep`` (of env seed ``seed``), its task added to the table (and the
+        attrs) if new; {} for an env whose episodes have no task."""
+        has = ep.get("task") is not None
+        if self.first is None:
+            self.first = has
+        if has != self.first:
+            raise DynamoError(f"collect: the episode of seed {seed} {'has' if has else 'has no'} task, but the "
+                              f"earlier ones {'have none' if has else 'have one'}; a store holds a task for every "
+                              "episode or for none")
+        if not has:
+            return {}
+        name = str(ep["task"])
+        if name not in self.names:
+            self.names.append(name)
+            self.instructions.append(str(ep.get("instruction") or name))
+            self._write(writer)
+        return {"episode_tasks": np.int64(self.names.index(name))}
 
 
 def _resumable(out: Path, attrs: dict) -> bool:

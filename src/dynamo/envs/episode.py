@@ -33,8 +33,9 @@ TERMINAL_ACTIONS = (None, "hold", "zero")
 
 
 def run_episode(env, policy, seed: int, max_steps: int, record: bool = True,
-                terminal_action: str | None = None) -> dict:
-    """Roll ``policy`` (``reset()``, ``act(obs) -> action``) out in ``env`` from ``env.reset(seed=seed)``.
+                terminal_action: str | None = None, options: dict | None = None) -> dict:
+    """Roll ``policy`` (``reset()``, ``act(obs) -> action``) out in ``env`` from ``env.reset(seed=seed)``
+    (``env.reset(seed=seed, options=options)`` when reset ``options`` are given: the kitchen's planned tasks).
 
     Returns ``frames`` (T, V, H, W, 3) uint8 (None unless ``record``), ``state`` (T, ds), ``action`` (T, da)
     float32, ``infos`` (one per env step), ``final_obs`` (the last observation), ``terminated`` and
@@ -42,7 +43,7 @@ def run_episode(env, policy, seed: int, max_steps: int, record: bool = True,
     """
     if terminal_action not in TERMINAL_ACTIONS:
         raise ValueError(f"terminal_action must be one of {TERMINAL_ACTIONS}, got {terminal_action!r}")
-    obs, _ = env.reset(seed=int(seed))
+    obs, _ = env.reset(seed=int(seed)) if options is None else env.reset(seed=int(seed), options=options)
     if hasattr(env, "action_space"):        # the toy world runs without gymnasium, and then has none
         env.action_space.seed(int(seed))
     policy.reset()

@@ -33,6 +33,13 @@ order), which the scripted expert performs and which define ``success``; the pap
 tasks, at most 4) counts any of the seven, as in D4RL evaluation. The episode terminates when 4 tasks are
 completed and is truncated at ``MAX_STEPS``.
 
+Multi-task use (BAKU): an episode's *task* is its planned order, named ``"microwave, kettle, bottom burner, light
+switch"`` (:func:`task_name`; the instruction reads "microwave, then kettle, ...", :func:`task_instruction`).
+``dynamo collect kitchen`` stores it per episode (meta/episode_tasks into the attrs ``task_names``, the orders the
+store holds in order of first appearance: see :func:`expert_episode`); a task-conditioned policy is evaluated on the
+orders it was trained on, episode i on its task i % n, reset with ``options={"tasks": order}``
+(:func:`task_reset_options`), and the report adds each task's numbers (``per_task``, dynamo.eval.rollout).
+
 Pixels are rendered offscreen with mujoco's own renderer from FrankaKitchen-v1's default free camera, with
 shadows, reflections, skybox and multisampling off (shadows alone cost ~10x on a software GL), and the arm
 drawn with its collision meshes (``light_arm``, 2.3k instead of 130k triangles: ~2.5x faster frames, nearly the
@@ -209,6 +216,31 @@ def tasks_for_seed(seed: int | None, rng: np.random.Generator | None = None) -> 
         rng = np.random.default_rng()
     order = rng.permutation(len(TASKS))[:N_EPISODE_TASKS]
     return tuple(TASKS[i] for i in order)
+
+
+# ---- an episode's task, for multi-task stores and task-conditioned policies --------------------------------------
+def task_name(order) -> str:
+    """The name of a task order, the planned tasks joined by ", " (e.g. "microwave, kettle, bottom burner, light
+    switch"): what a collected store's ``task_names`` list and a task-conditioned policy is told."""
+    return ", ".join(order)
+
+
+def task_instruction(order) -> str:
+    """The order as an instruction, "microwave, then kettle, then bottom burner, then light switch" (the store's
+    ``task_instructions``: what a sentence encoder embeds for BAKU's ``task_encoder``)."""
+    return ", then ".join(order)
+
+
+def task_order(task) -> tuple[str, ...]:
+    """A task order given by its name (:func:`task_name`) or instruction (:func:`task_instruction`; case and
+    spacing ignored) -> the tuple of its 4 planned tasks; anything else is a DynamoError naming it."""
+    parts = [" ".join(p.split()) for p in str(task).lower().replace("_", " ").rstrip(". ").split(",")]
+    order = tuple(p[5:] if p.startswith("then ") else p for p in parts)
+    if (not isinstance(task, str) or len(order) != N_EPISODE_TASKS or len(set(order)) != N_EPISODE_TASKS
+            or not set(order) <= set(TASKS)):
+        raise DynamoError(f"kitchen: task {task!r} is not a kitchen task order ({N_EPISODE_TASKS} distinct tasks of "
+                          f"{', '.join(TASKS)}, joined by ', ', e.g. {task_name(TASKS[:N_EPISODE_TASKS])!r})")
+    return order
 
 
 class KitchenEnv(gym.Env):
@@ -397,11 +429,33 @@ def aggregate_metrics(per_episode: list[dict]) -> dict:
     return out
 
 
+def episode_task(env: KitchenEnv, seed: int) -> str:
+    """The task of evaluation episode ``seed``: the name (:func:`task_name`) of its planned order, the env's fixed
+    tasks when it has them, else ``tasks_for_seed(seed)`` (what ``env.reset(seed=seed)`` plans). The rollout harness
+    asks for it only for a task-conditioned policy that lists no tasks of its own; one that does (BAKU's
+    ``task_names``) is evaluated on its own orders in turn, through :func:`task_reset_options`."""
+    return task_name(env.fixed_tasks or tasks_for_seed(seed))
+
+
+def task_reset_options(task) -> dict:
+    """The reset options that make an episode plan ``task`` (a name or instruction of an order, :func:`task_order`):
+    ``{"tasks": order}``. Unknown -> DynamoError naming it. With this the rollout harness evaluates a task-conditioned
+    policy on the orders it was trained on (episode i: its task i % n), as a learned task embedding knows only those."""
+    return {"tasks": task_order(task)}
+
+
 def expert_episode(seed: int, image_size: int = 96, max_steps: int = MAX_STEPS, env: KitchenEnv | None = None) -> dict:
     """One scripted-expert demonstration: frames (T, 1, H, W, 3) uint8, state (T, 30) float32, action (T, 9)
     float32, success (all 4 planned tasks completed), metrics (with ``tasks``, the 4 planned tasks in order,
     and ``tasks_completed``). Frame/state t is the observation action t was chosen from; an episode that
-    terminates (4 tasks completed) ends with its terminal observation and a zero action."""
+    terminates (4 tasks completed) ends with its terminal observation and a zero action.
+
+    The episode's task is its planned order: ``task`` (:func:`task_name`) and ``instruction``
+    (:func:`task_instruction`). ``dynamo collect`` indexes these in order of first appearance (seed order), so a
+    store's ``task_names`` lists the orders it holds, not all 840 (7 * 6 * 5 * 4): a policy with one learned
+    embedding per task then has a row for each order it saw demonstrated, and is evaluated on those; with 100
+    demonstrations most orders appear once, so ``task_encoder`` (instruction embeddings, which share the sub-task
+    words across orders) is the setting that can generalise. Compare tasks across stores by name, not index."""
     own = env is None
     env = env or make_env(image_size=image_size, max_steps=max_steps)
     try:
@@ -409,4 +463,5 @@ def expert_episode(seed: int, image_size: int = 96, max_steps: int = MAX_STEPS, 
     finally:
         if own:
             env.close()
-    return demonstration(ep, {**episode_metrics(ep["infos"]), "tasks": list(env.tasks)}, seed)
+    out = demonstration(ep, {**episode_metrics(ep["infos"]), "tasks": list(env.tasks)}, seed)
+    return {**out, "task": task_name(env.tasks), "instruction": task_instruction(env.tasks)}

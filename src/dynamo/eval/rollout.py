@@ -20,9 +20,19 @@ observation of a scripted demonstration of that episode's goal from a seed no tr
 comes from a demonstration the policy was not trained on, as in the paper's goal-conditioned evaluation.
 
 Tasks. A task-conditioned policy (BAKU: ``model.task_conditioned``; it has ``set_task``) is evaluated on an env whose
-module names each episode's task: before episode i, ``episode_task(env, seed)`` (LIBERO Goal: the name of goal
-``seed % 10``) goes to the policy's ``set_task``, which finds it among the tasks it was trained on (an unknown one
-is an error). The env's metrics report success per task (LIBERO Goal: ``success_per_goal``).
+module names each episode's task, and before episode i the policy's ``set_task`` gets it (it finds it among the
+tasks it was trained on; an unknown one is an error):
+
+- an env module with ``task_reset_options(task)`` (the kitchen, whose tasks are orders of 4 sub-tasks, any of which
+  a reset can plan) is reset into the policy's own tasks in turn: episode i does ``task_names[i % n]``, with the
+  reset options that plan it (a learned task embedding knows only the tasks it was trained on); a task the env
+  cannot plan is an error naming it, before any episode runs;
+- otherwise, and for a policy that lists no tasks, the module's ``episode_task(env, seed)`` names the task that the
+  seeded reset sets (LIBERO Goal: the name of goal ``seed % 10``, so episode i has goal i % 10).
+
+Each episode records its ``task``, and the summary adds ``per_task``: the env's aggregate metrics over the episodes
+of each task (kitchen: tasks_completed_mean, success_rate, ...), beside the overall ones (LIBERO Goal reports
+``success_per_goal`` for any policy too). A policy that is not task-conditioned gets neither.
 
 Metrics come from the env module: ``episode_metrics(infos)`` per episode (Push-T: final / max coverage,
 success) and ``aggregate_metrics`` for the summary (Push-T: final_coverage_mean, the paper's number,
@@ -100,7 +110,7 @@ def _init_worker(env_name: str, policy_factory: Callable, image_size: int, max_s
                           "(goal-conditioned evaluation: libero_goal)")
     if task_conditioned(policy) and not hasattr(envs.env_module(env_name), "episode_task"):
         raise DynamoError(f"the policy is task-conditioned, but {env_name!r} has no tasks to give it "
-                          "(task-conditioned evaluation: libero_goal)")
+                          "(task-conditioned evaluation: libero_goal, kitchen)")
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
     _WORKER.update(env=env, policy=policy, env_name=env_name, max_steps=max_steps, video_dir=video_dir, fps=fps)
@@ -116,11 +126,13 @@ def _run_indexed(job: tuple[int, int, bool]) -> dict:
         goal_obs, goal_seed = envs.env_module(w["env_name"]).goal_observation(w["env"], seed)
         w["policy"].set_goal(goal_obs)
         goal = {"goal_seed": int(goal_seed)}
+    options = None
     if task_conditioned(w["policy"]):
-        task = envs.env_module(w["env_name"]).episode_task(w["env"], seed)
+        task, options = _task_for_episode(w, i, seed)
         w["policy"].set_task(task)
         goal["task"] = task
-    run = run_episode(w["env"], w["policy"], seed, w["max_steps"], record=record)   # no terminal frame: evaluation
+    run = run_episode(w["env"], w["policy"], seed, w["max_steps"], record=record,  # no terminal frame: evaluation
+                      options=options)
     ep = {"index": i, "seed": int(seed), "steps": len(run["infos"]), **envs.episode_metrics(w["env_name"], run["infos"]),
           **goal, "seconds": round(time.perf_counter() - t0, 3)}
     if record:
@@ -130,6 +142,31 @@ def _run_indexed(job: tuple[int, int, bool]) -> dict:
         path = write_video(Path(w["video_dir"]) / f"episode_{i:03d}_seed{seed}.mp4", frames, fps=w["fps"])
         ep["video"] = str(path)
     return ep
+
+
+def _task_for_episode(w: dict, i: int, seed: int) -> tuple[str, dict | None]:
+    """(the task of episode ``i``, env seed ``seed``, for the worker's task-conditioned policy; the reset options
+    that set it, or None): see the module docstring. The policy's tasks are checked against the env once, all of
+    them, at its first episode (in the worker, so a DynamoError reaches the caller as itself)."""
+    module = envs.env_module(w["env_name"])
+    names = [str(t) for t in getattr(w["policy"], "task_names", None) or []]
+    if not (names and hasattr(module, "task_reset_options")):
+        return module.episode_task(w["env"], seed), None
+    if "task_plan" not in w:
+        w["task_plan"] = [(t, module.task_reset_options(t)) for t in names]
+    return w["task_plan"][int(i) % len(names)]
+
+
+def per_task(env_name: str, episodes: list[dict]) -> dict | None:
+    """{task: the env's aggregate metrics over its episodes} (tasks in order of first appearance; tables nested in
+    them, LIBERO's success_per_goal, left out) when the episodes carry a task; None when they do not."""
+    if not episodes or "task" not in episodes[0]:
+        return None
+    out = {}
+    for task in dict.fromkeys(e["task"] for e in episodes):
+        agg = envs.aggregate_metrics(env_name, [e for e in episodes if e["task"] == task])
+        out[task] = {k: v for k, v in agg.items() if not isinstance(v, dict)}
+    return out
 
 
 def goal_conditioned(policy) -> bool:
@@ -185,6 +222,9 @@ def evaluate(env_name: str, policy_factory: Callable, episodes: int, seed: int =
         _WORKER.clear()
     wall = time.perf_counter() - t0
     summary = envs.aggregate_metrics(env_name, results)
+    tasks = per_task(env_name, results)
+    if tasks is not None:
+        summary["per_task"] = tasks
     steps = int(sum(r["steps"] for r in results))
     summary.update({"env": env_name, "seed": int(seed), "first_env_seed": jobs[0][1], "steps": steps,
                     "seconds": round(wall, 2), "env_steps_per_s": round(steps / max(wall, 1e-9), 1)})
