@@ -38,7 +38,7 @@ class PretrainConfig:
     preset: str = "pusht"
     arch: str = "resnet18"            # encoder f: resnet18 | small_cnn | vit_* (MAE)
     arch_kwargs: dict = field(default_factory=dict)
-    init: str = "random"              # random | imagenet:PATH (fine-tuning, Table 4)
+    init: str = "random"              # random | imagenet | imagenet:PATH (fine-tuning, Table 4)
     method_kwargs: dict = field(default_factory=dict)  # a baseline's own options (its module's *Options dataclass)
 
     # --- DynaMo (section 3.1, Table 7)

@@ -40,6 +40,7 @@ def add_parser(sub):
 
 def run(args) -> int:
     from dynamo.cli import print_json
+    from dynamo.data.store import env_line
     from dynamo.eval.offline import evaluate_offline, format_report, held_out_episodes, parse_episodes, split_store
     from dynamo.outputs import check_output
 
@@ -61,6 +62,7 @@ def run(args) -> int:
     report = evaluate_offline(args.policy, args.data, episodes=episodes, holdout=args.holdout, out=args.out,
                               replan=args.replan, plots=not args.no_plots, device=args.device,
                               progress=not args.no_progress)
+    print(f"{env_line(report['env'], report['env_source'])}, preset: {report['preset'] or 'none'} (the policy's)")
     print(format_report(report))
     if args.out:
         print(f"dynamo eval-offline: wrote {args.out}/report.json" + (" and plots" if report.get("plots") else ""))

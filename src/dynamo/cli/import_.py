@@ -1,6 +1,7 @@
 """`dynamo import FORMAT SRC --out DATA`: datasets people already have -> EpisodeStore.
 
     dynamo import lerobot  ~/lerobot/pusht --out data/pusht --cameras observation.image
+    dynamo import lerobot  lerobot/pusht --out data/pusht            (a Hub repo id: the Hugging Face cache, online once)
     dynamo import hdf5     robomimic/lift/ph/image.hdf5 --out data/lift --cameras agentview,robot0_eye_in_hand
     dynamo import video    recordings/allegro --out data/allegro --image-size 224
     dynamo import zarr     pusht_cchi_v7_replay.zarr                 (no --out: validate in place, no copy)
@@ -35,7 +36,10 @@ def add_parser(sub):
     p = sub.add_parser("import", help="convert a LeRobot / zarr / HDF5 / video-folder dataset into an episode store",
                        description=__doc__, epilog=LAYOUTS, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("format", choices=list(FORMATS), help="source layout")
-    p.add_argument("src", help="source dataset (folder or file)")
+    p.add_argument("src", help="source dataset (folder or file); lerobot: also a Hugging Face Hub dataset repo id "
+                               "ORG/NAME, read from the Hub's cache (HF_HUB_CACHE) and downloaded there once "
+                               "(HF_HUB_OFFLINE=1: the cache only)")
+    p.add_argument("--revision", help="lerobot from the Hub: the branch, tag or commit to read (default: main)")
     p.add_argument("--out", help="output store folder (required except for `zarr`, which then only validates)")
     p.add_argument("--cameras", help="comma list of cameras = views, in order (default: all the source has)")
     p.add_argument("--action-key", help="action array / column / file stem (comma list: concatenated)")
@@ -67,9 +71,10 @@ def run(args) -> int:
     if args.out is None:
         if args.format != "zarr":
             raise DynamoError(f"import {args.format}: --out DATA is required")
-        if args.cameras or args.action_key or args.state_key or args.image_size or args.fps or args.every != 1:
+        if args.cameras or args.action_key or args.state_key or args.image_size or args.fps or args.every != 1 \
+                or args.revision:
             raise DynamoError("import zarr: --cameras / --action-key / --state-key / --image-size / --fps / --every "
-                              "need --out (a copy)")
+                              "/ --revision need --out (a copy)")
         from dynamo.data.formats.zarr_dp import validate
 
         info = validate(args.src)
@@ -81,7 +86,7 @@ def run(args) -> int:
         state = check_output(args.out, verb="import", inputs=[args.src], overwrite=args.overwrite, whole=True)
         store = import_dataset(args.format, args.src, args.out, cameras=args.cameras, action_key=args.action_key,
                                state_key=args.state_key, image_size=args.image_size, fps=args.fps, every=args.every,
-                               progress=not args.no_progress,
+                               progress=not args.no_progress, revision=args.revision,
                                overwrite=args.overwrite or state == "empty")
         mark(args.out, "import", [p.name for p in Path(args.out).iterdir()])
         info = _summary(store)

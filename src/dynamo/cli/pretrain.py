@@ -2,7 +2,8 @@
 
 ``--time-limit S`` stops after the step during which S seconds have passed, with a checkpoint and no encoder
 (exit 0); ``--resume`` finishes the run. ``--estimate N`` times N training steps and prints the expected time of
-the run (and of what its checkpoint leaves), writing nothing.
+the run (and of what its checkpoint leaves), writing nothing. After each call that trained (a resumed or stopped
+one too), ``RUN/curves.png`` is drawn from the whole of ``RUN/log.jsonl`` (:func:`dynamo.eval.plots.write_curves`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ def add_parser(sub):
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
     p.add_argument("--arch", default=None, help="resnet18 (default) | small_cnn | vit_*")
-    p.add_argument("--init", default=None, help="random (default) or imagenet:PATH to fine-tune torchvision ImageNet weights")
+    p.add_argument("--init", default=None, help="random (default), or imagenet[:PATH] to fine-tune torchvision's ImageNet weights "
+                        "(no PATH: torchvision's weights API, cached under TORCH_HOME)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="override any config field")
     p.add_argument("--out", default=None, help="run folder (default runs/<preset>-<method>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
@@ -56,6 +58,7 @@ def run(args) -> int:
     from dynamo.errors import DynamoError
     from dynamo.cli import print_json
     from dynamo.checkpoint import claim_run
+    from dynamo.eval.plots import CURVES, check_picture, discard_picture, write_curves
     from dynamo.train import Trainer, pretrain
 
     if args.time_limit is not None and not args.time_limit >= 0:
@@ -74,14 +77,20 @@ def run(args) -> int:
         if args.json:
             print_json({"run": str(out), **est})
         return 0
+    check_picture(out / CURVES)          # a curves.png dynamo did not write: refused before anything is removed
     with claim_run(out, args.data, args.init, resume=args.resume, overwrite=args.overwrite):
+        if args.overwrite:
+            discard_picture(out / CURVES)
         last = pretrain(cfg, args.data, out, resume=args.resume, device=args.device, progress=not args.no_progress,
                         max_seconds=args.time_limit)
     if int(os.environ.get("RANK", 0)) != 0:  # under torchrun only rank 0 reports: two ranks' lines would interleave
         return 0
+    curves = write_curves(out)           # the whole run's log, the steps before a resume included
     if last["finished"]:
         print(f"encoder written to {out}/encoder.safetensors (step {last['step']}, loss {last.get('loss', float('nan')):.4f}, "
               f"embed std {last.get('embed_std', float('nan')):.3f})")
+    if curves is not None:
+        print(f"training curves drawn in {curves}")
     if args.json:
         print_json({"run": str(out), **last})
     return 0

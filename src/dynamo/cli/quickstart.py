@@ -1,7 +1,8 @@
 """dynamo quickstart: the main job on the embedded toy world, about 10 minutes on a 2-core CPU.
 
-The stages (collect, pretrain DynaMo, probe it against random init, MLP policies on both, rollouts) are
-:mod:`dynamo.experiments.quickstart`; every stage is skipped when its output exists, so a rerun continues.
+The stages (collect, pretrain DynaMo, probe it against random init, MLP policies on both, rollouts, the pictures
+of OUT/report.html and OUT/report.png) are :mod:`dynamo.experiments.quickstart`; every stage is skipped when its
+output exists, so a rerun continues.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ def add_parser(sub):
     p = sub.add_parser("train-policy", help="train VQ-BeT / Diffusion Policy / MLP / kNN / BAKU on frozen embeddings",
                        description="Encode DATA once with the frozen encoder (cached beside DATA), train a policy "
                                    "head, write POLICY (policy.safetensors + policy.json + tb/).")
-    p.add_argument("--encoder", required=True, help="RUN dir | random[:SEED] | imagenet:PATH | NAME:PATH | state")
+    p.add_argument("--encoder", required=True, help="RUN dir | random[:SEED] | imagenet[:PATH] | NAME:PATH | state")
     p.add_argument("--data", required=True, help="episode store with actions")
     p.add_argument("--policy", required=True, choices=["vqbet", "diffusion", "mlp", "knn", "baku"],
                    help="baku: one task-conditioned policy for every task of a multi-task store")
@@ -15,10 +15,13 @@ def add_parser(sub):
                    help="policy folder to write (new, empty, or an earlier train-policy output)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an earlier train-policy output in --out (only its own files; others stay)")
-    p.add_argument("--env", default=None, help="environment the policy is for (pusht, blockpush, ...): recorded, and the default preset")
+    p.add_argument("--env", default=None,
+                   help="environment the policy is for (pusht, blockpush, ...): recorded, and the default preset; "
+                        "default: the env the store records (dynamo collect writes it); another one needs --preset")
     p.add_argument("--preset", default=None,
                    help="hyperparameter row: pusht (a CPU budget: ground-truth state reaches >= 0.5 on 100 demos), "
-                        "pusht-paper, blockpush, kitchen, libero (Tables 11-13), toy_fixed, toy_fixed_arm; default: --env")
+                        "pusht-paper, blockpush, kitchen, libero (Tables 11-13), toy_fixed, toy_fixed_arm, "
+                        "none (the generic defaults); default: the env's row")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--epochs", type=int, default=None)
     g.add_argument("--steps", type=int, default=None)
@@ -41,12 +44,15 @@ def add_parser(sub):
 
 def run(args) -> int:
     from dynamo.config import parse_sets
+    from dynamo.data.store import EpisodeStore, resolve_env
     from dynamo.outputs import check_output, input_paths
     from dynamo.policies import train_policy
+    from dynamo.policies.factory import preset_line
     from dynamo.utils import default_device
 
     check_output(args.out, verb="train-policy", inputs=input_paths(args.data, args.encoder), overwrite=args.overwrite)
-    env = args.env
+    env, source = resolve_env(EpisodeStore(args.data), args.env, args.preset)
+    print(preset_line(args.policy, env, source, args.preset), flush=True)
     overrides = parse_sets(args.set)
     for k, v in [("epochs", args.epochs), ("steps", args.steps), ("batch_size", args.batch_size), ("lr", args.lr),
                  ("seed", args.seed), ("proprio_dims", args.proprio)]:

@@ -373,3 +373,36 @@ class EpisodeStore:
             f"EpisodeStore({str(self.path)!r}, episodes={self.n_episodes}, steps={self.n_steps}, "
             f"views={self.views}, image={self.image_shape}, state={self.has_state}, action={self.has_action})"
         )
+
+
+# ---- the env a store was recorded in ------------------------------------------------------------------------
+FROM_FLAG, FROM_STORE = "from --env", "from the store's attributes"
+
+
+def recorded_env(store: EpisodeStore) -> str | None:
+    """The env a store's demonstrations come from (attrs ``env``, written by ``dynamo collect``); None for a store
+    that records none (an imported real-robot dataset)."""
+    env = store.attrs.get("env")
+    return str(env) if env else None
+
+
+def resolve_env(store: EpisodeStore, env: str | None = None, preset: str | None = None,
+                has_preset: bool = True) -> tuple[str | None, str | None]:
+    """(the env, where it came from: FROM_FLAG / FROM_STORE / None): ``env`` (``--env``) when given, else the
+    store's recorded one. An ``env`` that contradicts the store's is refused in one line, unless ``preset`` (the
+    hyperparameter row) is named explicitly: then the caller asked for that combination on purpose
+    (``has_preset``: whether the verb has a --preset to say so)."""
+    have = recorded_env(store)
+    if env is None:
+        return have, (FROM_STORE if have else None)
+    if have is not None and env != have and preset is None:
+        hint = f", or name the hyperparameter row with --preset to use {env!r} on it anyway" if has_preset else ""
+        raise DynamoError(f"--env {env}: {store.path} records env {have!r} (its attrs); drop --env to use {have!r}{hint}")
+    return env, FROM_FLAG
+
+
+def env_line(env: str | None, source: str | None) -> str:
+    """One line: which env a verb uses and where that came from (``resolve_env``)."""
+    if env is None:
+        return "env: none (the store records no env, as an imported dataset)"
+    return f"env: {env} ({source})"

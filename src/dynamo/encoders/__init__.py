@@ -5,6 +5,8 @@ Specs understood by :func:`load_encoder` (the ``--encoder`` flag of the CLI):
 - ``RUN`` — a pretraining run folder (``encoder.safetensors`` + ``encoder.json``) written by ``dynamo pretrain``
 - ``random`` or ``random:SEED`` — ResNet18 at torchvision's random init (seed 0 by default)
 - ``imagenet:PATH`` — ResNet18 with ImageNet weights from a local torchvision state dict (.pth or .safetensors)
+- ``imagenet`` — the same weights through torchvision's weights API (``ResNet18_Weights.IMAGENET1K_V1``): the file
+  in torch.hub's cache (``$TORCH_HOME/hub/checkpoints``), downloaded there once (:func:`imagenet_hub_file`)
 - further ``NAME:PATH`` loaders registered in :data:`PRETRAINED_LOADERS` (R3M, VC-1, MVP: dynamo.encoders.pretrained)
 """
 
@@ -18,7 +20,7 @@ import torch.nn as nn
 
 from dynamo.errors import DynamoError
 from dynamo.utils import file_hash
-from dynamo.encoders.pretrained import LOADERS as PRETRAINED_LOADERS
+from dynamo.encoders.pretrained import LOADERS as PRETRAINED_LOADERS, imagenet_hub_file
 from dynamo.encoders.resnet import ARCHS, ResNet18Encoder, SmallCNNEncoder  # noqa: F401
 from dynamo.encoders.vit import build_vit
 from dynamo.encoders.weights import read_state_dict
@@ -98,6 +100,10 @@ def load_encoder(spec: str, device: str | torch.device = "cpu") -> nn.Module:
         torch.manual_seed(seed)
         enc = ResNet18Encoder()
         digest = f"random-resnet18-{seed}"
+    elif spec == "imagenet":            # torchvision's weights API and torch.hub's cache; the same hash as the file
+        path = imagenet_hub_file()
+        enc = load_resnet18_torchvision(path)
+        digest = f"imagenet-{file_hash(path)}"
     elif ":" in spec:
         name, path = spec.split(":", 1)
         if name == "imagenet":
@@ -108,7 +114,7 @@ def load_encoder(spec: str, device: str | torch.device = "cpu") -> nn.Module:
             enc = PRETRAINED_LOADERS[name](path)
         digest = f"{name}-{file_hash(path)}"
     else:
-        raise DynamoError(f"{spec}: no such run folder (or use random, imagenet:PATH)")
+        raise DynamoError(f"{spec}: no such run folder (or use random, imagenet, imagenet:PATH)")
     enc.spec = spec
     enc.weights_hash = digest
     return enc.to(device).eval()

@@ -1,7 +1,9 @@
 """Pretrained representations (paper Table 1): R3M, VC-1 and MVP from local files in their release layouts.
 
-Nothing is downloaded: each loader reads the file its project publishes, maps its keys onto our encoders and
-checks that every weight found a place (a file of another layout is an error, not a silent partial load).
+Each loader reads the file its project publishes, maps its keys onto our encoders and checks that every weight
+found a place (a file of another layout is an error, not a silent partial load). Nothing is downloaded, except
+for ``imagenet`` named without a path: :func:`imagenet_hub_file` gets torchvision's file through its weights API
+(``ResNet18_Weights.IMAGENET1K_V1``), which keeps it in torch.hub's cache (``$TORCH_HOME/hub/checkpoints``).
 
     r3m:PATH   R3M (Nair et al. 2022), facebookresearch/r3m ``model.pt``: {"r3m": state dict} with keys
                ``module.convnet.<torchvision ResNet key>`` (+ ``module.lang_enc.*`` / ``module.lang_rew.*``, the
@@ -43,6 +45,30 @@ PUBLISHED = {   # where each representation's weights file is published (nothing
     "mvp": ("mae_pretrain_egosoup_vit_base.pth (vitb-mae-egosoup) from "
             "https://berkeley.box.com/shared/static/0ckepd2ja3pi570z89ogd899cn387yut.pth (https://github.com/ir413/mvp)"),
 }
+
+
+def imagenet_hub_file(progress: bool = True) -> Path:
+    """torchvision's ImageNet ResNet18 weights file in torch.hub's cache, downloaded there first if it is missing
+    (by torchvision's weights API, which checks the sha256 prefix in the file name as its model builders do);
+    offline without it, one line that says how to pass a local file instead."""
+    from urllib.parse import urlparse
+
+    from torch.hub import get_dir
+    from torchvision.models import ResNet18_Weights
+
+    weights = ResNet18_Weights.IMAGENET1K_V1
+    path = Path(get_dir()) / "checkpoints" / Path(urlparse(weights.url).path).name
+    if not path.is_file():
+        try:
+            weights.get_state_dict(progress=progress, check_hash=True)   # torch.hub.load_state_dict_from_url
+        except Exception as e:  # URLError offline, RuntimeError on a wrong hash, OSError on a full disk
+            why = f"{type(e).__name__}: {str(e).splitlines()[0][:160]}" if str(e) else type(e).__name__
+            raise DynamoError(f"imagenet: {path.name} is not in torch.hub's cache ({path.parent}) and the download "
+                              f"failed ({why}); pass a local file instead: imagenet:PATH (the file is "
+                              f"{weights.url})") from None
+        if not path.is_file():
+            raise DynamoError(f"imagenet: torch.hub reported no error but {path} is missing")
+    return path
 
 
 def _read(name: str, path) -> dict[str, torch.Tensor]:

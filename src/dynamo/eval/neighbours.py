@@ -13,7 +13,7 @@ import numpy as np
 
 from dynamo.data.store import EpisodeStore
 from dynamo.data.windows import split_episodes
-from dynamo.utils import atomic_path
+from dynamo.utils import atomic_path, write_bytes
 
 
 def query_frame(store: EpisodeStore, val_fraction: float = 0.1, seed: int = 0) -> int:
@@ -40,10 +40,17 @@ def nearest_neighbours(emb: np.ndarray, store: EpisodeStore, query: int, k: int 
 def neighbour_figure(store: EpisodeStore, embeddings: dict[str, np.ndarray], out, k: int = 20,
                      block_dims: list[int] | None = None, query: int | None = None, seed: int = 0) -> dict:
     """Write the grid to ``out`` (PNG); returns {"query": i, "neighbours": {method: [indices]}, "block_error_ratio"}."""
-    import matplotlib
+    png, info = neighbour_png(store, embeddings, k, block_dims, query, seed)
+    with atomic_path(out) as tmp:
+        write_bytes(tmp, png)
+    return info
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def neighbour_png(store: EpisodeStore, embeddings: dict[str, np.ndarray], k: int = 20,
+                  block_dims: list[int] | None = None, query: int | None = None, seed: int = 0) -> tuple[bytes, dict]:
+    """The grid as PNG bytes (marked as dynamo's picture, :mod:`dynamo.eval.plots`) and what
+    :func:`neighbour_figure` returns."""
+    from dynamo.eval.plots import figure_png, new_figure
 
     q = query_frame(store) if query is None else int(query)
     state = store.array("state") if store.has_state else None
@@ -60,7 +67,8 @@ def neighbour_figure(store: EpisodeStore, embeddings: dict[str, np.ndarray], out
     def img(i):
         return store.frames(int(i), int(i) + 1)[0, 0]     # (H, W, 3), first view
 
-    fig, axes = plt.subplots(len(names), k + 1, figsize=(0.9 * (k + 1), 1.15 * len(names) + 0.4), squeeze=False)
+    fig = new_figure(0.9 * (k + 1), 1.15 * len(names) + 0.4, dpi=90)
+    axes = fig.subplots(len(names), k + 1, squeeze=False)
     for r, m in enumerate(names):
         for c in range(k + 1):
             ax = axes[r][c]
@@ -74,7 +82,5 @@ def neighbour_figure(store: EpisodeStore, embeddings: dict[str, np.ndarray], out
         axes[r][1].text(0.0, 1.12, title, transform=axes[r][1].transAxes, fontsize=7, ha="left", va="bottom")
     fig.subplots_adjust(left=0.01, right=0.99, top=1.0 - 0.35 / (1.15 * len(names) + 0.4), bottom=0.01, wspace=0.05,
                         hspace=0.45)
-    with atomic_path(out) as tmp:
-        fig.savefig(str(tmp), dpi=90, format="png")
-    plt.close(fig)
-    return {"query": q, "neighbours": {m: v.tolist() for m, v in nn.items()}, "block_error_ratio": ratio}
+    info = {"query": q, "neighbours": {m: v.tolist() for m, v in nn.items()}, "block_error_ratio": ratio}
+    return figure_png(fig, "neighbours"), info

@@ -227,6 +227,7 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
         raise DynamoError(f"{data}: no data/action to compare the policy with")
     held = held_out_episodes(store.n_episodes, episodes, holdout)
     policy = load_policy(policy_dir, device=device)
+    env, env_source = policy_store_env(policy.meta, store, policy_dir)
     da = int(store.data["action"].shape[1])
     if policy.model.config.action_dim != da:
         raise DynamoError(f"{policy_dir}: predicts {policy.model.config.action_dim}-dim actions, {data} has {da}")
@@ -249,6 +250,7 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
     overlap = train_overlap(policy.meta, data, held)
     report = {
         "policy": str(Path(policy_dir)), "policy_kind": policy.name, "encoder": policy.meta.get("encoder"),
+        "env": env, "env_source": env_source, "preset": policy.meta.get("preset"),
         "data": str(Path(data)), "episodes": held, "replan": bool(replan), "action_names": names,
         "action_horizon": 1 if replan else int(policy.action_horizon),
         "per_episode": rows,
@@ -266,6 +268,21 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
         _write_report(Path(out), report, curves, mean_a, names, plots)
         report["out"] = str(out)
     return report
+
+
+def policy_store_env(meta: dict, store, policy_dir) -> tuple[str | None, str | None]:
+    """(the demonstrations' env, where it came from): the store's recorded env. A policy trained for another env
+    (its policy.json) is refused in one line, unless it was trained on this very store (an env asked for on
+    purpose, with --preset)."""
+    from dynamo.data.store import resolve_env
+
+    env, source = resolve_env(store)
+    trained = meta.get("env")
+    same_store = bool(meta.get("data")) and Path(meta["data"]).resolve() == Path(store.path).resolve()
+    if env and trained and trained != env and not same_store:
+        raise DynamoError(f"{policy_dir}: trained for env {trained!r} (its policy.json), {store.path} records env "
+                          f"{env!r}: replay demonstrations of the policy's env")
+    return env, source
 
 
 def per_task(rows: list[dict]) -> dict | None:

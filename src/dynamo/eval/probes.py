@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from dynamo.errors import DynamoError
-from dynamo.data.store import EpisodeStore
+from dynamo.data.store import EpisodeStore, resolve_env
 from dynamo.data.windows import split_episodes
 
 
@@ -131,18 +131,73 @@ def probe_embeddings(emb: np.ndarray, store: EpisodeStore, k: int = 20, val_frac
 
 
 def probe(encoder_spec: str, data, k: int = 20, val_fraction: float = 0.1, seed: int = 0, device=None,
-          progress: bool = False) -> dict:
+          progress: bool = False, env: str | None = None) -> dict:
+    """Probes of ``encoder_spec``'s embeddings of ``data`` (:func:`probe_embeddings`), with the store's env
+    (``env``: checked against the one it records, :func:`dynamo.data.store.resolve_env`) and where it came from."""
     from dynamo.encoders import load_encoder
     from dynamo.data.features import embed_store
 
     store = EpisodeStore(data)
+    env, env_source = resolve_env(store, env, has_preset=False)
     enc = load_encoder(encoder_spec, device=device or "cpu")
     emb = embed_store(store, enc, batch_size=256, device=device or "cpu", progress=progress)  # cached beside the data
     out = probe_embeddings(emb, store, k=k, val_fraction=val_fraction, seed=seed)
     out["encoder"] = encoder_spec
+    out["env"], out["env_source"] = env, env_source
     out["embed_std"] = float(emb.std(0).mean())
     unit = emb / np.maximum(np.linalg.norm(emb, axis=1, keepdims=True), 1e-12)
     out["embed_dir_std"] = float(unit.std(0).mean() * np.sqrt(emb.shape[1]))   # see dynamo.ssl.base.direction_std
+    return out
+
+
+def random_init_arch(encoder_spec: str) -> tuple[str, dict] | None:
+    """The architecture (name, kwargs) whose random init is the fair baseline of ``encoder_spec``: a run folder's own
+    (its encoder.json), ResNet18 for pretrained weights; None when the encoder is a random init itself."""
+    import json
+    from pathlib import Path
+
+    spec = str(encoder_spec)
+    if spec == "random" or spec.startswith("random:"):
+        return None
+    cfg_path = Path(spec) / "encoder.json"
+    if cfg_path.is_file():
+        try:
+            cfg = json.loads(cfg_path.read_text())
+            return str(cfg.get("arch", "resnet18")), dict(cfg.get("arch_kwargs") or {})
+        except (ValueError, TypeError, AttributeError):
+            raise DynamoError(f"{cfg_path}: not an encoder config (expected a JSON object with arch and "
+                              "arch_kwargs)") from None
+    return "resnet18", {}
+
+
+def random_init_encoder(arch: str = "resnet18", arch_kwargs: dict | None = None, init_seed: int = 0):
+    """``arch`` at random init (torch seed ``init_seed``), with the content key the embedding cache reads (ResNet18
+    with no kwargs: the same weights and key as ``--encoder random``)."""
+    import json
+
+    import torch
+
+    from dynamo.encoders import build_encoder
+
+    kwargs = dict(arch_kwargs or {})
+    torch.manual_seed(init_seed)
+    enc = build_encoder(arch, **kwargs).eval()
+    enc.weights_hash = f"random-{arch}-{init_seed}" + (f"-{json.dumps(kwargs, sort_keys=True)}" if kwargs else "")
+    return enc
+
+
+def probe_random_init(data, arch: str = "resnet18", arch_kwargs: dict | None = None, init_seed: int = 0, k: int = 20,
+                      val_fraction: float = 0.1, seed: int = 0, device=None, progress: bool = False) -> dict:
+    """:func:`probe` of ``arch`` at random init (torch seed ``init_seed``): the baseline a pretrained encoder of
+    that architecture has to beat. Its embeddings are cached beside the data like any encoder's."""
+    from dynamo.data.features import embed_store
+
+    enc = random_init_encoder(arch, arch_kwargs, init_seed).to(device or "cpu")
+    store = EpisodeStore(data)
+    emb = embed_store(store, enc, batch_size=256, device=device or "cpu", progress=progress)
+    out = probe_embeddings(emb, store, k=k, val_fraction=val_fraction, seed=seed)
+    out["encoder"] = f"random init ({arch})"
+    out["embed_std"] = float(emb.std(0).mean())
     return out
 
 

@@ -5,13 +5,15 @@
 3. probe DynaMo's encoder and a random-init one on held-out episodes: can they see the block?
 4. train an MLP policy (action chunks) on DynaMo's frozen embeddings and on random init's, roll both out in the toy
    world and print their success rates side by side; write videos
+5. draw the report: OUT/report.html (self-contained) and OUT/report.png, the whole job at a glance (success bars,
+   probe bars, the Fig. 2 neighbour grid, the frames of a successful rollout, the pretraining curves)
 
 Every stage is skipped when its output already exists, so an interrupted quickstart continues where it stopped.
 Each stage's output is named by what decides it (as ``dynamo reproduce`` names its stages): the data by world, image
 size, episodes and seed; the encoder run by those and the pretraining steps; the probes, policies and rollouts by
 the run they use. A rerun with another ``--world``, ``--seed``, ``--episodes`` or ``--steps`` makes new stages
-beside the old ones, never reuses theirs. Its progress and tables are printed as it goes; OUT/report.md and
-OUT/report.json hold the result of the latest run.
+beside the old ones, never reuses theirs. Its progress and tables are printed as it goes; OUT/report.md,
+OUT/report.json, OUT/report.html and OUT/report.png hold the result of the latest run.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 
 # the worlds whose state the probes and the policy table read (block_x, block_y, agent_*, arm_*)
 WORLDS = ("toy_fixed_arm", "toy_fixed", "toy_robot", "toy", "toy_jumpy")
+REPORT_PICTURES = ("report.html", "report.png")    # the whole job at a glance (:func:`_report_stage`)
 
 
 def _say(msg):
@@ -53,11 +56,14 @@ def quickstart(out, world: str = "toy_fixed_arm", episodes: int = 100, image_siz
                seed: int = 0, policy: bool = True, eval_episodes: int = 50) -> dict:
     """Run (or continue) the four stages in ``out``; returns the summary written to report.json (+ its table)."""
     from dynamo.envs.collect import collect
+    from dynamo.eval.plots import check_picture
     from dynamo.eval.probes import format_probe
-    from dynamo.utils import write_json
+    from dynamo.utils import atomic_path, write_json, write_text
 
     check_quickstart(world, episodes, image_size, steps, eval_episodes)
     out = Path(out)
+    for name in REPORT_PICTURES:          # a report.html / report.png dynamo did not write is refused before any work
+        check_picture(out / name)
     t0 = time.time()
     data = out / "data" / f"{world}{image_size}-{episodes}ep-s{seed}"
     _say(f"1/4 collecting {episodes} {world} demonstrations at {image_size} px -> {data}")
@@ -77,10 +83,21 @@ def quickstart(out, world: str = "toy_fixed_arm", episodes: int = 100, image_siz
         summary["policy"] = _policy_stage(out, data, run_dir, image_size, world, eval_episodes, seed)
         summary["table"] += "\n\n" + _policy_table(summary["policy"], world)
         print("\n" + _policy_table(summary["policy"], world))
+    drawn = _drawn_report(out, summary)               # read before report.json is replaced
+    with atomic_path(out / "report.md") as tmp:       # the tables first: a picture's failure never loses them
+        write_text(tmp, summary["table"] + "\n")
+    write_json(out / "report.json", {k: v for k, v in summary.items() if k != "table"})
+    if drawn:
+        _say(f"report already drawn for these results: {out / 'report.html'}")
+        summary["pictures"] = drawn
+    else:
+        _say(f"drawing the report: {out / 'report.html'}, {out / 'report.png'}")
+        summary["pictures"] = _report_stage(out, data, run_dir, cfg, results, summary.get("policy"), world,
+                                            image_size, summary["table"])
+        summary["pictures"]["key"] = _report_key(summary)
     summary["minutes"] = round((time.time() - t0) / 60, 1)
     write_json(out / "report.json", {k: v for k, v in summary.items() if k != "table"})
-    (out / "report.md").write_text(summary["table"] + "\n")
-    _say(f"done in {summary['minutes']} min; report: {out / 'report.md'}")
+    _say(f"done in {summary['minutes']} min; report: {out / 'report.md'}, {out / 'report.html'}")
     return summary
 
 
@@ -127,21 +144,9 @@ def _probe_stage(out: Path, data: Path, run_dir: Path, cfg) -> dict:
 
 def _probe_random_arch(cfg, data):
     """Random init of the same (non-ResNet18) architecture as the pretrained encoder."""
-    import torch
+    from dynamo.eval.probes import probe_random_init
 
-    from dynamo.data.features import embed_store
-    from dynamo.data.store import EpisodeStore
-    from dynamo.encoders import build_encoder
-    from dynamo.eval.probes import probe_embeddings
-
-    torch.manual_seed(cfg.seed)
-    enc = build_encoder(cfg.arch, **cfg.arch_kwargs).eval()
-    enc.weights_hash = f"random-{cfg.arch}-{cfg.seed}-{json.dumps(cfg.arch_kwargs, sort_keys=True)}"
-    store = EpisodeStore(data)
-    emb = embed_store(store, enc, batch_size=256)
-    r = probe_embeddings(emb, store)
-    r["embed_std"] = float(emb.std(0).mean())
-    return r
+    return probe_random_init(data, cfg.arch, cfg.arch_kwargs, init_seed=cfg.seed)
 
 
 def _summary(results: dict) -> dict:
@@ -217,3 +222,105 @@ def _policy_table(results: dict, world: str) -> str:
         rows.append(f"| {name} embeddings | {r['success_rate']:.2f} ({round(r['success_rate'] * r['episodes'])}/"
                     f"{r['episodes']}) | {r['final_distance_mean']:.3f} |")
     return "\n".join(rows)
+
+
+# ---- the report: every result as pictures on one page ---------------------------------------------------------
+def _report_stage(out: Path, data: Path, run_dir: Path, cfg, probes: dict, policy: dict | None, world: str,
+                  image_size: int, text: str = "") -> dict:
+    """OUT/report.html (self-contained: every picture embedded) and OUT/report.png (the same pictures stacked):
+    the success of both policies, the probe bars, the Fig. 2 neighbour grid, a rollout's frames and DynaMo's
+    training curves (also drawn in RUN/curves.png); ``text`` (the tables of report.md) heads the page. Returns
+    {name: path}."""
+    from dynamo.eval import plots
+
+    sections = []
+    if policy:
+        sections.append(("Rollouts: success of each encoder's policy", plots.success_png(policy, world),
+                         "An MLP policy (the world's preset) on each frozen encoder's embeddings, the same seeded "
+                         "episodes for both."))
+    sections.append(("Probes: what each embedding holds of the state",
+                     plots.probe_png({"dynamo": probes["dynamo"], "random init": probes["random"]},
+                                     f"{world}: held-out episodes of {data.name}"),
+                     "Left: out-of-sample R^2 of a ridge probe per state dimension. Right: the state error of the "
+                     "20 nearest training frames in embedding space over that of 20 random ones (1: blind to it)."))
+    png, info = _neighbours(data, run_dir, cfg)
+    ratio = ", ".join(f"{m} {v:.2f}" for m, v in info["block_error_ratio"].items())
+    sections.append(("Fig. 2: nearest neighbours of a held-out frame", png,
+                     "Row per encoder: the query, then its 20 nearest training frames, nearest first."
+                     + (f" Block error of the neighbours over that of random frames: {ratio}." if ratio else "")))
+    if policy:
+        strip, caption = _rollout_strip(out, run_dir, world, image_size, policy["dynamo"])
+        sections.append(("A rollout of the DynaMo policy", strip, caption))
+    curves = plots.write_curves(run_dir)
+    if curves is not None:
+        sections.append(("DynaMo pretraining", curves.read_bytes(), f"Every logged step of {run_dir}/log.jsonl."))
+    title = f"dynamo quickstart: DynaMo vs random init on {world}"
+    html_path = plots.write_picture(out / "report.html", plots.html_report(title, sections, text))
+    png_path = plots.write_picture(out / "report.png", plots.stack_png([s[1] for s in sections]))
+    return {"html": str(html_path), "png": str(png_path), "curves": str(curves) if curves else None}
+
+
+def _report_key(summary: dict) -> str:
+    """What decides the pictures: the results and settings of the summary (its stages' outputs)."""
+    return _stage_key({k: v for k, v in summary.items() if k not in ("minutes", "pictures")})
+
+
+def _drawn_report(out: Path, summary: dict) -> dict | None:
+    """The pictures of the latest report.json when they were drawn from these very results and are all there
+    (a rerun that finds every stage done then draws nothing), else None."""
+    from dynamo.eval.plots import is_own_picture
+
+    try:
+        old = json.loads((out / "report.json").read_text()).get("pictures") or {}
+    except (OSError, ValueError, AttributeError):
+        return None
+    files = [out / name for name in REPORT_PICTURES] + ([Path(old["curves"])] if old.get("curves") else [])
+    if old.get("key") != _report_key(summary) or not all(is_own_picture(f) for f in files):
+        return None
+    return old
+
+
+def _neighbours(data: Path, run_dir: Path, cfg) -> tuple[bytes, dict]:
+    """The Fig. 2 grid of DynaMo's and random init's embeddings (cached beside the data by the probes)."""
+    from dynamo.data.features import embed_store
+    from dynamo.data.store import EpisodeStore
+    from dynamo.encoders import load_encoder
+    from dynamo.eval.neighbours import neighbour_png
+    from dynamo.eval.probes import random_init_encoder
+
+    store = EpisodeStore(data)
+    # random init as the probe stage made it (the same weights, so the embeddings come from the cache)
+    random = (load_encoder("random") if cfg.arch == "resnet18"
+              else random_init_encoder(cfg.arch, cfg.arch_kwargs, cfg.seed))
+    embs = {"dynamo": embed_store(store, load_encoder(str(run_dir)), batch_size=256),
+            "random init": embed_store(store, random, batch_size=256)}
+    names = list(store.attrs.get("state_names") or [])
+    block = [names.index(n) for n in ("block_x", "block_y") if n in names]
+    return neighbour_png(store, embs, k=20, block_dims=block or None)
+
+
+def _rollout_strip(out: Path, run_dir: Path, world: str, image_size: int, summary: dict) -> tuple:
+    """(PNG, caption) of the frames of the first successful rollout of the DynaMo policy, found by replaying the
+    evaluation's episodes in order (the same seeds, so the same episodes); the first episode when none succeeded."""
+    import numpy as np
+
+    from dynamo.envs import base as envs
+    from dynamo.envs.episode import run_episode
+    from dynamo.eval.plots import frame_strip_png
+    from dynamo.eval.rollout import eval_seed
+    from dynamo.policies.deploy import load_policy
+
+    pol = out / "policies" / f"mlp-dynamo-{run_dir.name.split('-', 1)[1]}"
+    policy, env = load_policy(str(pol)), envs.make_env(world, image_size=image_size)
+    if hasattr(policy, "bind_env"):
+        policy.bind_env(env)
+    tries = int(summary["episodes"]) if summary["success_rate"] > 0 else 1
+    for i in range(tries):
+        run = run_episode(env, policy, eval_seed(0, i), envs.get_spec(world).max_steps, record=True)
+        ok = envs.episode_metrics(world, run["infos"])["success"]
+        if ok:
+            break
+    frames = np.concatenate([run["frames"], run["final_obs"]["pixels"][None]])
+    what = "succeeded" if ok else f"failed (no rollout of {summary['episodes']} succeeded)"
+    title = f"DynaMo policy, evaluation episode {i} (env seed {eval_seed(0, i)}): {what} in {len(run['infos'])} steps"
+    return frame_strip_png(frames, title), title + "; evenly spaced frames, the last observation included."

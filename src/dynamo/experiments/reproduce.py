@@ -260,7 +260,7 @@ def policy_and_eval_stages(run: Run, runner: Runner, ed: EnvData, cell: Cell, ke
     ppreset = R.per_env(b, "policy_preset", env)
     pdir = run.out / "policies" / ed.data.name / f"{key}-{pol}-s{seed}-{_short_hash([po, ppreset, _preset_row(pol, ppreset)])}"
     pst = runner.add(Stage("policy", f"{pol} policy on {env}/{cell.row} seed {seed}", pdir / "policy.json",
-                           functools.partial(_policy, ed.data, cell.spec, pol, pdir, ppreset, po, run.device,
+                           functools.partial(_policy, ed.data, cell.spec, pol, pdir, env, ppreset, po, run.device,
                                              run.progress), pol, deps, units=po.get("steps")))
     episodes, workers = int(R.per_env(b, "eval_episodes", env)), int(b["eval_workers"])
     max_steps = b.get("eval_max_steps")
@@ -305,10 +305,14 @@ def _probe(spec, data, device, path):
     write_json(path, probe(spec, data, device=device))      # embeddings cached beside the store, shared with policies
 
 
-def _policy(data, spec, policy, pdir, preset, overrides, device, progress):
+def _policy(data, spec, policy, pdir, env, preset, overrides, device, progress):
+    """The cell's policy for ``env`` (the store's own): the budget's ``preset`` row where the policy has one, else
+    its generic defaults (never the env's row by default: the budget names the row)."""
     from dynamo.policies import train_policy
+    from dynamo.policies.factory import NO_PRESET, policy_presets
 
-    train_policy(data, spec, policy, pdir, env=preset, overrides=overrides, device=device, progress=progress)
+    row = preset if preset in policy_presets(policy) else NO_PRESET
+    train_policy(data, spec, policy, pdir, env=env, preset=row, overrides=overrides, device=device, progress=progress)
 
 
 def _eval(env, pdir, episodes, seed, workers, size, max_steps, device, epath, progress):

@@ -38,8 +38,7 @@ def make_policy_config(name: str, env: str | None = None, strict: bool = False, 
 
     An env without a preset gets the defaults, unless ``strict`` (a preset asked for by name)."""
     cls = policy_class(name).config_class
-    mod = importlib.import_module(cls.__module__)
-    presets = getattr(mod, "PRESETS", {})
+    presets = policy_presets(name)
     d = {}
     if env is not None:
         if strict and env not in presets:
@@ -47,3 +46,39 @@ def make_policy_config(name: str, env: str | None = None, strict: bool = False, 
         d.update(presets.get(env, {}))
     d.update({k: v for k, v in overrides.items() if v is not None})
     return config_from_dict(cls, d, f"{name} setting")
+
+
+NO_PRESET = "none"   # --preset none: the policy's generic defaults, whatever the env
+
+
+def policy_presets(name: str) -> dict:
+    """The policy's hyperparameter rows by name (the ``PRESETS`` of its configuration module)."""
+    cls = policy_class(name).config_class
+    return getattr(importlib.import_module(cls.__module__), "PRESETS", {})
+
+
+def preset_row(env: str | None, preset: str | None) -> tuple[str | None, bool]:
+    """(the row to apply, whether it was asked for by name): ``preset`` when given (``none``: no row), else the
+    env's own row, if the policy has one."""
+    if preset == NO_PRESET:
+        return None, True
+    return (preset, True) if preset is not None else (env, False)
+
+
+def preset_line(name: str, env: str | None, source: str | None, preset: str | None) -> str:
+    """One line: the env (and where it came from) and the preset row the ``name`` policy is trained with."""
+    from dynamo.data.store import env_line
+
+    row, named = preset_row(env, preset)
+    presets = policy_presets(name)
+    if named and row is not None and row not in presets:
+        raise DynamoError(f"{name}: no preset {row!r}; known: {', '.join(presets) or '(none)'}, none")
+    if row is None:
+        what = "none (--preset none: the policy's defaults)" if named else "none"
+    elif row in presets:
+        what = f"{row}" + (" (from --preset)" if named else "")
+    else:
+        what = f"none ({name} has no {row!r} row: its defaults)"
+    if env is None and not named:
+        return f"{env_line(env, source)}: the generic defaults, no preset"
+    return f"{env_line(env, source)}, preset: {what}"

@@ -17,12 +17,12 @@ from pathlib import Path
 import torch
 
 from dynamo.data.features import store_features
-from dynamo.data.store import EpisodeStore
+from dynamo.data.store import EpisodeStore, resolve_env
 from dynamo.data.windows import PolicyWindows
 from dynamo.errors import DynamoError
 from dynamo.outputs import building, check_output, input_paths, output_lock
 from dynamo.policies.base import Policy
-from dynamo.policies.factory import make_policy, make_policy_config
+from dynamo.policies.factory import make_policy, make_policy_config, preset_row
 from dynamo.policies.pretrained import save_policy
 from dynamo.utils import lr_factor, progress_bar, seed_everything, tensorboard_writer
 
@@ -94,8 +94,10 @@ def train_policy(data, encoder: str, policy: str, out, env: str | None = None, o
                  device: str = "cpu", progress: bool = True, tensorboard: bool = True, preset: str | None = None) -> dict:
     """Features of ``data`` under ``encoder`` -> train ``policy`` (preset + overrides) -> write ``out``.
 
-    ``preset`` names a row of the policy's PRESETS (Tables 11-13: pusht, blockpush, ...; default: ``env``);
-    ``env`` is recorded in policy.json for the rollout harness.
+    ``env`` (default: the store's recorded ``env``, :func:`dynamo.data.store.resolve_env`; one that contradicts
+    it is refused unless ``preset`` is named) is recorded in policy.json for the rollout harness. ``preset``
+    names a row of the policy's PRESETS (Tables 11-13: pusht, blockpush, ...; ``none``: the generic defaults;
+    default: the env's row, where the policy has one).
 
     ``out`` holds policy.safetensors, policy.json (config, encoder spec + hash, image size, env, training logs) and
     tb/ (TensorBoard). The folder is built beside ``out`` and moved into place at the end (see
@@ -112,13 +114,15 @@ def _train_policy(data, encoder, policy, out, env, overrides, device, progress, 
     if not store.has_action:
         raise DynamoError(f"{data}: no data/action to imitate")
     overrides = dict(overrides or {})
-    cfg = make_policy_config(policy, preset or env, strict=preset is not None, **overrides)   # checked before encoding
+    env, _ = resolve_env(store, env, preset)
+    row, named = preset_row(env, preset)
+    cfg = make_policy_config(policy, row, strict=named, **overrides)   # checked before encoding
     tasks, text = _tasks_for(cfg, store, data, policy)
     t0 = time.time()
     feats, info = store_features(store, encoder, proprio_dims=cfg.proprio_dims, device=device, progress=progress)
     t_feat = time.time() - t0
     actions = store.array("action")
-    preset = preset or env
+    preset = row
     cfg.obs_dim, cfg.action_dim = int(feats.shape[1]), int(actions.shape[1])
     if hasattr(cfg, "n_views"):              # policies with a token per view (baku): the state is one "view"
         cfg.n_views = 1 if info.get("encoder") == "state" else int(store.n_views)

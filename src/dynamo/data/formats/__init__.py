@@ -1,6 +1,7 @@
 """Importers: datasets people already have -> EpisodeStore.
 
-    lerobot   LeRobotDataset v2.0 / v2.1 / v3.0 (meta/info.json, parquet, mp4 or images in parquet)
+    lerobot   LeRobotDataset v2.0 / v2.1 / v3.0 (meta/info.json, parquet, mp4 or images in parquet); a folder, or
+              a Hub dataset repo id ORG/NAME (read from the Hugging Face cache, downloaded there first: formats.hub)
     zarr      Diffusion Policy replay-buffer zarr (validated in place, or copied with other keys)
     hdf5      robomimic / LIBERO (data/demo_<n>), Minari (episode_<n>), D4RL (flat arrays + terminals)
     video     a folder of per-episode recordings: <episode>/<camera>.mp4 or <camera>/ images + actions.npy|csv
@@ -26,6 +27,7 @@ import numpy as np
 from dynamo.errors import DynamoError
 from dynamo.data.images import resize_frames
 from dynamo.data.formats._common import Episode, parse_size
+from dynamo.data.formats.hub import resolve_source
 
 FORMATS = {
     "lerobot": ("dynamo.data.formats.lerobot", "LeRobotSource"),
@@ -61,8 +63,13 @@ def open_source(fmt: str, src, cameras=None, action_key=None, state_key=None, im
 
 
 def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=None, image_size=None,
-                   fps: float | None = None, every: int = 1, progress: bool = True, overwrite: bool = False):
+                   fps: float | None = None, every: int = 1, progress: bool = True, overwrite: bool = False,
+                   revision: str | None = None):
     """Convert ``src`` into an EpisodeStore at ``out``, one episode at a time; returns the store.
+
+    ``src`` of a ``lerobot`` dataset may be a Hub repo id (``ORG/NAME``, not an existing path) at ``revision``
+    (default main): its snapshot in the Hugging Face cache is read, downloaded first where missing
+    (:mod:`dynamo.data.formats.hub`; ``HF_HUB_OFFLINE=1`` reads only the cache).
 
     ``image_size`` (S or (H, W) or 'HxW') resizes every frame with PIL's antialiased bilinear filter
     (no crop, aspect ratio not kept). Without it, cameras of different sizes are all resized to the largest
@@ -80,9 +87,10 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
     every = int(every)
     if every < 1:
         raise DynamoError(f"--every: {every} is not a positive step")
+    src, hub = resolve_source(fmt, src, revision, progress)
     source = open_source(fmt, src, cameras=cameras, action_key=action_key, state_key=state_key, image_size=size, fps=fps)
     attrs = {
-        "source_format": fmt, "source": str(Path(src).resolve()), "cameras": list(source.cameras),
+        "source_format": fmt, "source": str(Path(src).resolve()), **hub, "cameras": list(source.cameras),
         "image_size": list(size) if size else None,
         **{k: v for k, v in source.attrs.items() if k not in ("views",)},
     }
