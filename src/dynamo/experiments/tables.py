@@ -94,7 +94,7 @@ REPS: dict[str, Rep] = {r.name: r for r in [
     Rep("tcn_sv", "TCN-SV", "ssl", "tcn_sv"),
     Rep("mae", "MAE", "ssl", "mae"),
     Rep("dynamo", "DynaMo", "ssl", "dynamo"),
-    # not in the paper: DynaMo with ŝ and s* centred on the targets' batch mean (README "Findings"), beside the
+    # not in the paper: DynaMo with ŝ and s* centred on the targets' batch mean (docs/findings.md), beside the
     # faithful row so that the effect of the one switch is measured on the same data and budget
     Rep("dynamo_center", "DynaMo + dyn_center (not in the paper)", "ssl", "dynamo", overrides=(("dyn_center", True),)),
     # not in the paper: the same policy on the simulator's ground-truth state, what the policy recipe reaches at this
