@@ -146,3 +146,28 @@ class DyingPolicy(HoldPolicy):
 def test_a_dead_worker_is_a_clear_error():
     with pytest.raises(DynamoError, match="worker process died"):
         rollout.evaluate("pusht", DyingPolicy, 2, workers=2, image_size=16, max_steps=5, progress=False)
+
+
+def _printed_eval(monkeypatch, capsys, env, summary) -> list[str]:
+    """What `dynamo eval` prints (beside its --json line) for an evaluation that returned ``summary``."""
+    monkeypatch.setattr(rollout, "policy_factory", lambda spec, env_name: (HoldPolicy, "stub", None, env))
+    monkeypatch.setattr(rollout, "evaluate", lambda *a, **k: {"summary": summary, "episodes": []})
+    assert main(["eval", "--policy", "stub", "--env", env, "--no-progress", "--json"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert json.loads(lines[-1])["per_task"] == summary["per_task"]          # the JSON keeps every task
+    return lines[1:-1]
+
+
+def test_eval_prints_each_goal_and_at_most_ten_tasks(monkeypatch, capsys):
+    libero = {"success_rate": 0.5, "episodes": 4, "env_steps_per_s": 10.0,
+              "success_per_goal": {"open_the_drawer": 0.5, "turn_on_the_stove": 1.0},
+              "per_task": {"open_the_drawer": {"success_rate": 0.5, "episodes": 2},
+                           "turn_on_the_stove": {"success_rate": 1.0, "episodes": 2}}}
+    assert _printed_eval(monkeypatch, capsys, "libero_goal", libero) == ["  open_the_drawer: 0.50",
+                                                                          "  turn_on_the_stove: 1.00"]
+    tasks = {f"task {i}": {"tasks_completed_mean": 1.0, "episodes": 1} for i in range(11)}
+    kitchen = {"tasks_completed_mean": 1.0, "episodes": 11, "env_steps_per_s": 10.0, "per_task": tasks}
+    assert _printed_eval(monkeypatch, capsys, "kitchen", kitchen) == ["  11 tasks: per-task numbers in --out/--json"]
+    kitchen["per_task"] = dict(list(tasks.items())[:10])
+    printed = _printed_eval(monkeypatch, capsys, "kitchen", kitchen)
+    assert printed == [f"  task {i}: tasks_completed_mean 1.000 over 1 episodes" for i in range(10)]

@@ -295,7 +295,7 @@ def test_cli_error_is_one_line_exit_2(root, capsys):
     rc = main(["import", "lerobot", str(root / "nowhere"), "--out", str(root / "nowhere.out")])
     assert rc == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "meta/info.json: missing" in err
+    assert err.count("\n") == 0 and f"{root / 'nowhere'}: no such folder" in err
     assert nothing_left(root / "nowhere.out")
 
 

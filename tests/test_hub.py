@@ -146,3 +146,35 @@ def test_revision_needs_a_repo_id(tmp_path, capsys):
                  "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "--revision main" in err and "is a local path" in err
+
+
+def test_a_missing_local_path_is_not_a_repo_id(tmp_path, monkeypatch, capsys):
+    """``data/pusht`` beside a folder ``data`` (or ``./x/y``, ``~/x``, ``/x/y``) is a mistyped local path: one
+    line, no Hub request; ``ORG/NAME`` whose ORG is no local folder is still a repo id."""
+    from dynamo.data.formats import hub
+
+    def no_hub(*a, **k):
+        raise AssertionError("the Hub was asked")
+
+    monkeypatch.setattr(hub, "hub_snapshot", no_hub)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "data").mkdir()
+    assert hub.is_repo_id("testorg/tiny") and not hub.is_repo_id("data/pusht")
+    assert not any(hub.is_repo_id(s) for s in ("./data/pusht", "../org/name", "~/org/name", "/org/name"))
+    assert main(["import", "lerobot", "data/pusht", "--out", "data/out", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "data/pusht: no such folder (data/ is a local folder" in err, err
+    assert main(["import", "lerobot", "./missing", "--out", "out", "--no-progress"]) == 2
+    assert "./missing: no such folder" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data"] and not list((tmp_path / "data").iterdir())
+
+
+def test_import_out_inside_the_hub_snapshot_is_refused(tmp_path):
+    pytest.importorskip("huggingface_hub")
+    pytest.importorskip("pyarrow")
+    snap, _ = _hf_cache(tmp_path / "hf", "testorg/tiny")
+    before = sorted(p.name for p in snap.iterdir())
+    r = _dynamo(["import", "lerobot", "testorg/tiny", "--out", str(snap / "out"), "--no-progress"], tmp_path / "hf")
+    err = r.stderr.strip()
+    assert r.returncode == 2 and "\n" not in err and "is inside the input" in err, err
+    assert sorted(p.name for p in snap.iterdir()) == before

@@ -214,6 +214,28 @@ def test_collect_records_each_episodes_task_order(tmp_path, monkeypatch):
     assert instructions == [", then ".join(o) for o in orders] and kt.task_order(instructions[1]) == orders[1]
 
 
+def test_resuming_a_partial_collected_without_tasks_says_so(tmp_path, monkeypatch):
+    """A kitchen partial of an older dynamo (episodes without tasks): resuming it is one line that says what it is."""
+    from dynamo.envs import collect as C
+    from dynamo.errors import DynamoError
+
+    make, expert = kt.make_env, kt.expert_episode
+    monkeypatch.setattr(kt, "make_env", lambda **kw: make(**{**kw, "render": False}))
+    monkeypatch.setattr(kt, "expert_episode", lambda *a, **k: {key: v for key, v in expert(*a, **k).items()
+                                                               if key not in ("task", "instruction")})
+
+    def kill_after_first(n, ep):
+        raise KeyboardInterrupt
+
+    out = tmp_path / "k.zarr"
+    with pytest.raises(KeyboardInterrupt):
+        C.collect("kitchen", 2, image_size=16, out=out, progress=False, on_episode=kill_after_first)
+    monkeypatch.setattr(kt, "expert_episode", expert)
+    with pytest.raises(DynamoError, match=r"k\.zarr\.partial was collected without tasks by an older dynamo: remove "
+                                          r"it or choose another --out$"):
+        C.collect("kitchen", 2, image_size=16, out=out, progress=False)
+
+
 class _Recorder:
     """A policy on the state (no encoder: the harness turns pixels off) recording, at each reset, the task it was
     given and the order the env planned; it acts as the scripted expert on its first task only, else stands still."""
@@ -278,21 +300,31 @@ def test_eval_without_task_conditioning_keeps_the_seeds_order():
 class _NotKitchenPolicy(_OrderPolicy):
     task_names = [_OrderPolicy.task_names[0], "push_left"]
 
+    def __init__(self, resets):
+        self.resets = resets                   # a file each reset appends to: a worker process's resets too
+
     def bind_env(self, env):
         self.env = env
 
+    def reset(self):
+        with open(self.resets, "a") as f:
+            f.write(f"{self.task}\n")
+
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_policy_tasks_that_are_not_kitchen_orders_are_one_line(workers, capsys, monkeypatch):
+def test_policy_tasks_that_are_not_kitchen_orders_are_one_line(workers, capsys, monkeypatch, tmp_path):
     """A task-conditioned policy trained on other tasks: `dynamo eval --env kitchen` names the task in one line
     (from a worker process too) before any episode runs."""
+    import functools
+
     from dynamo.cli import main
     from dynamo.eval import rollout
 
-    _Recorder.log = []
-    monkeypatch.setattr(rollout, "policy_factory", lambda spec, env: (_NotKitchenPolicy, "stub", None, "kitchen"))
+    resets = tmp_path / "resets.txt"
+    factory = functools.partial(_NotKitchenPolicy, str(resets))
+    monkeypatch.setattr(rollout, "policy_factory", lambda spec, env: (factory, "stub", None, "kitchen"))
     rc = main(["eval", "--policy", "stub", "--env", "kitchen", "--episodes", "2", "--workers", str(workers),
                "--image-size", "16", "--max-steps", "3", "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1, err
-    assert "'push_left' is not a kitchen task order" in err and "Traceback" not in err and not _Recorder.log
+    assert "'push_left' is not a kitchen task order" in err and "Traceback" not in err and not resets.exists()

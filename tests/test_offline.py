@@ -170,3 +170,19 @@ def test_cli_errors(tmp_path, toy_store, capsys):
     assert "not a policy folder" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["eval-offline", "--data", str(toy_store.path), "--episodes", "1", "--holdout", "2"])
+
+
+def test_format_report_prints_the_per_task_lines_of_at_most_ten_tasks():
+    from dynamo.eval.offline import format_report
+
+    def report(n_tasks):
+        per_task = {f"t{i}": {"episodes": [i], "mse": 1.0, "baseline_mse": 2.0, "ratio": 0.5} for i in range(n_tasks)}
+        return {"per_episode": [{"episode": 0, "steps": 3, "mse": 1.0, "baseline_mse": 2.0, "ratio": 0.5}],
+                "mean": {"mse": 1.0, "mse_per_dim": [1.0]}, "baseline": {"mse": 2.0, "mse_per_dim": [2.0]},
+                "ratio": 0.5, "action_names": ["a0"], "per_task": per_task}
+
+    lines = format_report(report(10)).splitlines()
+    assert [ln for ln in lines if ln.startswith("task ")] == [f"task t{i}: 1 episode(s), mse 1, baseline 2, ratio 0.500"
+                                                               for i in range(10)]
+    lines = format_report(report(11)).splitlines()
+    assert "11 tasks: per-task numbers in --out/--json" in lines and not [ln for ln in lines if ln.startswith("task ")]

@@ -92,6 +92,47 @@ def test_probe_plot_draws_r2_bars_beside_a_random_init_of_the_same_architecture(
     assert png.read_bytes() == theirs
 
 
+def test_each_verb_replaces_only_its_own_picture(toy_store, tiny_run, tmp_path, capsys):
+    """Ownership is per verb: probe --plot RUN/curves.png --overwrite does not replace pretrain's curves (one line,
+    exit 2, the file unchanged), and pretrain does not replace a probe's picture named curves.png."""
+    curves = tiny_run / "curves.png"
+    theirs = curves.read_bytes()
+    assert plots.is_own_picture(curves, plots.CURVES_TAG) and not plots.is_own_picture(curves, plots.PROBE_TAG)
+    capsys.readouterr()
+    assert main(["probe", "--encoder", "random", "--data", str(toy_store.path), "--k", "5", "--plot", str(curves),
+                 "--overwrite"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "not written by dynamo probe" in err, err
+    assert curves.read_bytes() == theirs
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "curves.png").write_bytes(plots.probe_png({"x": {"linear_r2": [0.5], "linear_r2_mean": 0.5,
+                                                             "knn_error": [1.0], "knn_error_random": [2.0]}}))
+    probe_bytes = (run / "curves.png").read_bytes()
+    assert main(pretrain_args(toy_store, run, steps=1)) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "is dynamo's probe picture, not a pretrain curves one" in err, err
+    assert (run / "curves.png").read_bytes() == probe_bytes
+    page = plots.html_report("t", [])
+    assert plots.picture_tag(plots.write_picture(tmp_path / "r.html", page, plots.REPORT_TAG)) == plots.REPORT_TAG
+    with pytest.raises(DynamoError, match="is dynamo's report picture, not a probe one"):
+        plots.write_picture(tmp_path / "r.html", page, plots.PROBE_TAG)
+
+
+def test_a_failure_drawing_the_curves_does_not_fail_a_finished_pretraining(toy_store, tmp_path, capsys, monkeypatch):
+    def broken(records, title=""):
+        raise RuntimeError("no fonts\nsecond line")
+
+    monkeypatch.setattr(plots, "curves_png", broken)
+    run = tmp_path / "r"
+    assert main(pretrain_args(toy_store, run, steps=1) + ["--json"]) == 0
+    out, err = capsys.readouterr()
+    lines = out.strip().splitlines()
+    assert lines[-2].startswith(f"encoder written to {run}/encoder.safetensors") and json.loads(lines[-1])["finished"]
+    assert err.strip() == f"pretrain: warning: {run / 'curves.png'} not drawn (no fonts)"
+    assert (run / "encoder.safetensors").is_file() and not (run / "curves.png").exists()
+
+
 def test_probe_plot_of_random_init_draws_one_encoder(toy_store, tmp_path, capsys):
     png = tmp_path / "p" / "random.png"
     assert main(["probe", "--encoder", "random", "--data", str(toy_store.path), "--k", "5", "--plot", str(png),
@@ -112,8 +153,8 @@ def test_html_report_embeds_decodable_pictures_and_write_picture_refuses_foreign
     bars = plots.success_png({"dynamo": {"success_rate": 0.5, "episodes": 4},
                               "random": {"success_rate": 0.25, "episodes": 4}}, "toy")
     page = plots.html_report("report <test>", [("frames", strip, "caption & more"), ("bars", bars, "")], "| a | b |")
-    path = plots.write_picture(tmp_path / "report.html", page)
-    assert plots.is_own_picture(path)
+    path = plots.write_picture(tmp_path / "report.html", page, plots.REPORT_TAG)
+    assert plots.is_own_picture(path, plots.REPORT_TAG)
     text = path.read_text()
     assert "report &lt;test&gt;" in text and "<pre>| a | b |</pre>" in text
     decoded = embedded_pngs(path)
@@ -124,7 +165,7 @@ def test_html_report_embeds_decodable_pictures_and_write_picture_refuses_foreign
     assert stacked.height == sum(Image.open(io.BytesIO(d)).height for d in decoded) + 10
     (tmp_path / "mine.html").write_text("<html>my notes</html>")
     with pytest.raises(DynamoError, match="not written by dynamo"):
-        plots.write_picture(tmp_path / "mine.html", page)
+        plots.write_picture(tmp_path / "mine.html", page, plots.REPORT_TAG)
     assert (tmp_path / "mine.html").read_text() == "<html>my notes</html>"
 
 

@@ -129,6 +129,27 @@ def test_vit_loaders_match_reference(tmp_path, name):
         torch.testing.assert_close(enc(small), reference_vit(sd, resized, heads=2), atol=1e-3, rtol=1e-3)
 
 
+def test_random_init_baseline_has_the_loaded_architecture(tmp_path):
+    """probe --plot's baseline: a random init of the network the loader built (R3M: its ResNet depth; VC-1 / MVP:
+    the same ViT), not ResNet18; ResNet18's weights and cache key stay those of ``--encoder random``."""
+    from dynamo.eval.probes import random_init_arch, random_init_encoder
+
+    sd = _vit_state_dict(D=64, depth=1, with_decoder=False)
+    torch.save({"model": sd}, tmp_path / "vc1.pth")
+    loaded = load_encoder(f"vc1:{tmp_path / 'vc1.pth'}")
+    arch, kwargs = random_init_arch(f"vc1:{tmp_path / 'vc1.pth'}")
+    enc = random_init_encoder(arch, kwargs, init_seed=0)
+    assert arch == "vit" and (kwargs["embed_dim"], kwargs["depth"], kwargs["num_heads"]) == (64, 1, 1)
+    assert {k: v.shape for k, v in enc.state_dict().items()} == {k: v.shape for k, v in loaded.state_dict().items()}
+    assert not torch.equal(enc.blocks[0].attn.qkv.weight, loaded.blocks[0].attn.qkv.weight)
+    assert enc.weights_hash.startswith("random-vit-0-") and enc.input_size == 32
+    path, _ = _r3m_file(tmp_path, 34)
+    assert random_init_arch(f"r3m:{path}") == ("resnet34", {})
+    assert random_init_encoder("resnet34").embed_dim == 512 and len(random_init_encoder("resnet34").net.layer3) == 6
+    assert random_init_arch("imagenet:x.pth") == ("resnet18", {}) and random_init_arch("random:3") is None
+    assert random_init_encoder("resnet18").weights_hash == load_encoder("random").weights_hash == "random-resnet18-0"
+
+
 def test_head_counts_follow_each_release():
     from dynamo.encoders.pretrained import MVP_HEADS, VC1_HEADS
 

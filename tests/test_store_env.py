@@ -120,6 +120,19 @@ def test_probe_and_eval_offline_say_the_env(tmp_path, stores, capsys):
     assert "\n" not in err and "trained for env 'pusht'" in err and "records env 'toy_fixed'" in err
 
 
+def test_eval_offline_compares_only_a_recorded_env_that_is_an_env(tmp_path, stores):
+    """Older policies recorded their preset as ``env`` (pusht-paper, libero): not an env, so not a contradiction."""
+    from dynamo.data.store import EpisodeStore
+    from dynamo.eval.offline import policy_store_env
+
+    store = EpisodeStore(stores["pusht"])
+    elsewhere = str(tmp_path / "other-store")
+    for preset in ("pusht-paper", "libero"):
+        assert policy_store_env({"env": preset, "data": elsewhere}, store, "pol")[0] == "pusht"
+    with pytest.raises(DynamoError, match="trained for env 'toy_fixed'"):
+        policy_store_env({"env": "toy_fixed", "data": elsewhere}, store, "pol")
+
+
 def test_reproduce_records_the_stores_env_and_only_the_budgets_row(tmp_path, stores):
     """reproduce's policy stage: env = the store's (it used to record the preset's name, e.g. 'libero'), the
     budget's row where the policy has one, else the generic defaults (never the env's row unasked: the stage key

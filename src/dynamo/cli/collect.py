@@ -11,7 +11,8 @@ from pathlib import Path
 def add_parser(sub):
     p = sub.add_parser("collect", help="scripted-expert demonstrations -> episode store",
                        description=__doc__.split("\n\n")[0])
-    p.add_argument("env", help="environment name (see dynamo.envs.base.REGISTRY: toy, pusht, blockpush)")
+    from dynamo.envs.base import REGISTRY       # names only: building an env's module is left to the run
+    p.add_argument("env", help=f"environment name: {', '.join(sorted(REGISTRY))}")
     p.add_argument("--episodes", type=int, required=True, help="number of successful episodes to keep")
     p.add_argument("--image-size", type=int, default=96, help="frame size in px (96 for CPU work, 224 as in the paper)")
     p.add_argument("--seed", type=int, default=0, help="dataset seed K: candidate i uses env seed K*100000+i")

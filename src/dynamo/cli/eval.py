@@ -38,7 +38,7 @@ def run(args) -> int:
     from dynamo.errors import DynamoError
     from dynamo.cli import print_json
     from dynamo.envs.base import get_spec
-    from dynamo.eval.rollout import claim_outputs, evaluate, inside, policy_factory
+    from dynamo.eval.rollout import MAX_TASK_LINES, claim_outputs, evaluate, inside, policy_factory
 
     if args.env is not None:
         get_spec(args.env)
@@ -69,10 +69,15 @@ def run(args) -> int:
     hist = (", tasks 0-4: " + " ".join(f"{h:.2f}" for h in s["tasks_completed_hist"])) if "tasks_completed_hist" in s else ""
     print(f"{args.env} / {name}: " + ", ".join(f"{k} {s[k]:.3f}" for k in keys) + hist
           + f" over {s['episodes']} episodes ({s['env_steps_per_s']:.0f} env steps/s)")
-    for task, t in (s.get("per_task") or {}).items():      # a task-conditioned policy's episodes, by task
-        print(f"  {task}: " + ", ".join(f"{k} {t[k]:.3f}" for k in keys if k in t) + f" over {t['episodes']} episodes")
-    for goal, rate in ({} if s.get("per_task") else s.get("success_per_goal") or {}).items():
-        print(f"  {goal}: {rate:.2f}")
+    tasks = s.get("per_task") or {}
+    if s.get("success_per_goal"):                          # LIBERO Goal: each goal's success (per_task in the JSON)
+        for goal, rate in s["success_per_goal"].items():
+            print(f"  {goal}: {rate:.2f}")
+    elif len(tasks) > MAX_TASK_LINES:                      # the kitchen's many task orders: a line each would bury it
+        print(f"  {len(tasks)} tasks: per-task numbers in --out/--json")
+    else:                                                  # a task-conditioned policy's episodes, by task
+        for task, t in tasks.items():
+            print(f"  {task}: " + ", ".join(f"{k} {t[k]:.3f}" for k in keys if k in t) + f" over {t['episodes']} episodes")
     if args.json:
         print_json(s)
     return 0

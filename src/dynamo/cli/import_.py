@@ -37,8 +37,8 @@ def add_parser(sub):
                        description=__doc__, epilog=LAYOUTS, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("format", choices=list(FORMATS), help="source layout")
     p.add_argument("src", help="source dataset (folder or file); lerobot: also a Hugging Face Hub dataset repo id "
-                               "ORG/NAME, read from the Hub's cache (HF_HUB_CACHE) and downloaded there once "
-                               "(HF_HUB_OFFLINE=1: the cache only)")
+                               "ORG/NAME (when ORG is no local folder), read from the Hub's cache (HF_HUB_CACHE) and "
+                               "downloaded there once (HF_HUB_OFFLINE=1: the cache only)")
     p.add_argument("--revision", help="lerobot from the Hub: the branch, tag or commit to read (default: main)")
     p.add_argument("--out", help="output store folder (required except for `zarr`, which then only validates)")
     p.add_argument("--cameras", help="comma list of cameras = views, in order (default: all the source has)")

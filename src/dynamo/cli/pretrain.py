@@ -9,6 +9,7 @@ one too), ``RUN/curves.png`` is drawn from the whole of ``RUN/log.jsonl`` (:func
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 
@@ -58,7 +59,7 @@ def run(args) -> int:
     from dynamo.errors import DynamoError
     from dynamo.cli import print_json
     from dynamo.checkpoint import claim_run
-    from dynamo.eval.plots import CURVES, check_picture, discard_picture, write_curves
+    from dynamo.eval.plots import CURVES, CURVES_TAG, check_picture, discard_picture, write_curves
     from dynamo.train import Trainer, pretrain
 
     if args.time_limit is not None and not args.time_limit >= 0:
@@ -77,18 +78,23 @@ def run(args) -> int:
         if args.json:
             print_json({"run": str(out), **est})
         return 0
-    check_picture(out / CURVES)          # a curves.png dynamo did not write: refused before anything is removed
+    check_picture(out / CURVES, CURVES_TAG)  # a curves.png pretrain did not write: refused before anything is removed
     with claim_run(out, args.data, args.init, resume=args.resume, overwrite=args.overwrite):
         if args.overwrite:
-            discard_picture(out / CURVES)
+            discard_picture(out / CURVES, CURVES_TAG)
         last = pretrain(cfg, args.data, out, resume=args.resume, device=args.device, progress=not args.no_progress,
                         max_seconds=args.time_limit)
     if int(os.environ.get("RANK", 0)) != 0:  # under torchrun only rank 0 reports: two ranks' lines would interleave
         return 0
-    curves = write_curves(out)           # the whole run's log, the steps before a resume included
     if last["finished"]:
         print(f"encoder written to {out}/encoder.safetensors (step {last['step']}, loss {last.get('loss', float('nan')):.4f}, "
               f"embed std {last.get('embed_std', float('nan')):.3f})")
+    try:                                 # best effort: the training is done whatever becomes of its picture
+        curves = write_curves(out)       # the whole run's log, the steps before a resume included
+    except Exception as e:               # DynamoError, OSError, matplotlib's: one warning line, still exit 0
+        why = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
+        print(f"pretrain: warning: {out / CURVES} not drawn ({why})", file=sys.stderr)
+        curves = None
     if curves is not None:
         print(f"training curves drawn in {curves}")
     if args.json:

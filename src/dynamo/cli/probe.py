@@ -27,11 +27,11 @@ def run(args) -> int:
     from dynamo.eval.probes import format_probe, probe
 
     if args.plot:                      # the output rule (dynamo.outputs), before any work
-        from dynamo.eval.plots import is_own_picture
+        from dynamo.eval.plots import PROBE_TAG, is_own_picture
         from dynamo.outputs import check_file_output, input_paths
 
         check_file_output(args.plot, verb="probe", inputs=input_paths(args.encoder, args.data),
-                          overwrite=args.overwrite, is_own=is_own_picture, name="--plot")
+                          overwrite=args.overwrite, is_own=lambda p: is_own_picture(p, PROBE_TAG), name="--plot")
     r = probe(args.encoder, args.data, k=args.k, val_fraction=args.val_fraction, seed=args.seed, device=args.device,
               progress=True, env=args.env)
     print(f"encoder {args.encoder} on {args.data}")

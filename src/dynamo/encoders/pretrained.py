@@ -156,11 +156,13 @@ def vit_from_state_dict(sd: dict, heads: dict, name: str, path) -> ViTEncoder:
     if grid * grid != n_pos - 1:
         raise DynamoError(f"{path}: pos_embed has {n_pos} rows, not 1 + a square grid")
     mlp_ratio = sd["blocks.0.mlp.fc1.weight"].shape[0] / D if depth else 4.0
-    enc = ViTEncoder(img_size=grid * patch, patch_size=patch, embed_dim=D, depth=depth,
-                     num_heads=heads.get(D, max(1, D // 64)), mlp_ratio=mlp_ratio,
-                     qkv_bias="blocks.0.attn.qkv.bias" in sd, input_size=grid * patch)
+    kwargs = dict(img_size=grid * patch, patch_size=patch, embed_dim=D, depth=depth,
+                  num_heads=heads.get(D, max(1, D // 64)), mlp_ratio=mlp_ratio,
+                  qkv_bias="blocks.0.attn.qkv.bias" in sd, input_size=grid * patch)
+    enc = ViTEncoder(**kwargs)
     _load_strict(enc, sd, name, path)
     enc.pos_embed.requires_grad_(False)
+    enc.arch, enc.arch_kwargs = "vit", kwargs      # what its random init is built from (probe --plot)
     return enc
 
 

@@ -199,6 +199,7 @@ class _TaskTable:
     def __init__(self, names=(), instructions=()):
         self.names, self.instructions = list(names), list(instructions)
         self.first: bool | None = None         # whether the first episode had a task
+        self.partial: Path | None = None       # the partial store resumed, when it held episodes
 
     @classmethod
     def of_partial(cls, out: Path, attrs: dict) -> _TaskTable:
@@ -224,6 +225,7 @@ class _TaskTable:
         n = writer.n_episodes
         used = np.asarray(meta["episode_tasks"][:n]) if n and "episode_tasks" in meta else np.zeros(0, np.int64)
         self.first = bool(len(used)) if n else None
+        self.partial = writer.tmp if n else None
         keep = int(used.max()) + 1 if len(used) else 0
         if keep < len(self.names):
             self.names, self.instructions = self.names[:keep], self.instructions[:keep]
@@ -244,9 +246,11 @@ class _TaskTable:
         if self.first is None:
             self.first = has
         if has != self.first:
+            older = (f"; {self.partial} was collected without tasks by an older dynamo: remove it or choose another "
+                     "--out") if has and self.partial is not None else ""
             raise DynamoError(f"collect: the episode of seed {seed} {'has' if has else 'has no'} task, but the "
                               f"earlier ones {'have none' if has else 'have one'}; a store holds a task for every "
-                              "episode or for none")
+                              f"episode or for none{older}")
         if not has:
             return {}
         name = str(ep["task"])

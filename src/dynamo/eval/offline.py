@@ -273,11 +273,13 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
 def policy_store_env(meta: dict, store, policy_dir) -> tuple[str | None, str | None]:
     """(the demonstrations' env, where it came from): the store's recorded env. A policy trained for another env
     (its policy.json) is refused in one line, unless it was trained on this very store (an env asked for on
-    purpose, with --preset)."""
+    purpose, with --preset). A recorded ``env`` that names no env (older policies recorded their preset there:
+    pusht-paper, libero) is not compared."""
     from dynamo.data.store import resolve_env
+    from dynamo.envs.base import REGISTRY
 
     env, source = resolve_env(store)
-    trained = meta.get("env")
+    trained = meta.get("env") if meta.get("env") in REGISTRY else None
     same_store = bool(meta.get("data")) and Path(meta["data"]).resolve() == Path(store.path).resolve()
     if env and trained and trained != env and not same_store:
         raise DynamoError(f"{policy_dir}: trained for env {trained!r} (its policy.json), {store.path} records env "
@@ -380,14 +382,20 @@ def plot_mse_per_dim(path, mse: list[float], baseline: list[float], names: list[
 
 
 def format_report(r: dict) -> str:
-    """The report as a small text table."""
+    """The report as a small text table (the per-task lines of at most ``MAX_TASK_LINES`` tasks)."""
+    from dynamo.eval.rollout import MAX_TASK_LINES
+
     lines = [f"{'episode':>8} {'steps':>6} {'mse':>10} {'baseline':>10} {'ratio':>7}"]
     for row in r["per_episode"]:
         lines.append(f"{row['episode']:>8} {row['steps']:>6} {row['mse']:>10.4g} {row['baseline_mse']:>10.4g} {row['ratio']:>7.3f}")
     lines.append(f"{'mean':>8} {'':>6} {r['mean']['mse']:>10.4g} {r['baseline']['mse']:>10.4g} {r['ratio']:>7.3f}")
-    for task, t in (r.get("per_task") or {}).items():
-        lines.append(f"task {task}: {len(t['episodes'])} episode(s), mse {t['mse']:.4g}, baseline "
-                     f"{t['baseline_mse']:.4g}, ratio {t['ratio']:.3f}")
+    tasks = r.get("per_task") or {}
+    if len(tasks) > MAX_TASK_LINES:                 # many tasks: their table stays in the report's JSON
+        lines.append(f"{len(tasks)} tasks: per-task numbers in --out/--json")
+    else:
+        for task, t in tasks.items():
+            lines.append(f"task {task}: {len(t['episodes'])} episode(s), mse {t['mse']:.4g}, baseline "
+                         f"{t['baseline_mse']:.4g}, ratio {t['ratio']:.3f}")
     worst = np.argsort(r["mean"]["mse_per_dim"])[::-1][:5]
     lines.append("largest per-dimension MSE: " + ", ".join(
         f"{r['action_names'][j]} {r['mean']['mse_per_dim'][j]:.3g} (baseline {r['baseline']['mse_per_dim'][j]:.3g})"

@@ -11,8 +11,10 @@
 
 Every picture is drawn with the Agg backend (no display, pyplot's global state untouched) and carries a PNG text
 chunk ``dynamo`` naming what it is; an HTML report carries ``<meta name="generator" content="dynamo ...">``.
-:func:`write_picture` replaces only such a file (:func:`is_own_picture`): a file of the same name that dynamo did
-not write is refused, never overwritten, and every write is atomic (a temporary sibling, then a rename).
+Ownership is per verb: :func:`write_picture` replaces only a file marked with the same name (:func:`is_own_picture`;
+pretrain's :data:`CURVES_TAG`, probe's :data:`PROBE_TAG`, the quickstart's :data:`REPORT_TAG`): any other file of
+that path, another verb's picture included, is refused, never overwritten, and every write is atomic (a temporary
+sibling, then a rename).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import html
 import io
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -32,51 +35,64 @@ from dynamo.utils import atomic_path, write_bytes
 CURVES = "curves.png"
 KEY = "dynamo"                                   # the PNG text chunk that marks a picture as dynamo's
 HTML_MARK = '<meta name="generator" content="dynamo'
+CURVES_TAG, PROBE_TAG, REPORT_TAG = "pretrain curves", "probe", "report"   # the mark's value: whose picture it is
 # log.jsonl fields that are not loss terms, and the panels they get
 NOT_LOSSES = ("step", "lr", "grad_norm", "frames_per_s", "embed_std", "embed_dir_std", "z_std")
 
 
 # ---- files: own pictures only, atomically ---------------------------------------------------------------------
-def is_own_picture(path) -> bool:
-    """Whether ``path`` is a picture dynamo wrote (a PNG with the ``dynamo`` text chunk, or an HTML report)."""
+def picture_tag(path) -> str | None:
+    """What the picture at ``path`` says it is: the value of a PNG's ``dynamo`` text chunk, or ``...`` of an HTML
+    report's ``<meta name="generator" content="dynamo ...">``; None for any other file (or none)."""
     p = Path(path)
     try:
         with open(p, "rb") as f:
             head = f.read(4096)
     except OSError:
-        return False
+        return None
     if head.startswith(b"\x89PNG"):
         from PIL import Image
 
         try:
             with Image.open(p) as im:
-                return KEY in getattr(im, "text", {})
+                tag = getattr(im, "text", {}).get(KEY)
         except Exception:   # a broken PNG: not provably ours
-            return False
-    return HTML_MARK.encode() in head
+            return None
+        return tag if isinstance(tag, str) else None
+    m = re.search(re.escape(HTML_MARK).encode() + rb' ([^"]*)">', head)
+    return m.group(1).decode("utf-8", "replace") if m else None
 
 
-def check_picture(path) -> None:
-    """Refuse (one line) a picture path that holds a folder or a file dynamo did not write, before any work."""
+def is_own_picture(path, what: str) -> bool:
+    """Whether ``path`` is a picture dynamo wrote as ``what`` (:data:`CURVES_TAG`, :data:`PROBE_TAG`,
+    :data:`REPORT_TAG`): another verb's picture is not its own."""
+    return picture_tag(path) == what
+
+
+def check_picture(path, what: str) -> None:
+    """Refuse (one line) a picture path that holds a folder or a file that is not dynamo's ``what`` picture, before
+    any work."""
     p = Path(path)
     if p.is_dir():
         raise DynamoError(f"{p} is a folder; dynamo writes a picture there, move the folder away")
-    if (p.exists() or p.is_symlink()) and not is_own_picture(p):
-        raise DynamoError(f"{p} was not written by dynamo; it is not replaced, move it away or choose another path")
+    if (p.exists() or p.is_symlink()) and not is_own_picture(p, what):
+        tag = picture_tag(p)
+        whose = f"is dynamo's {tag} picture, not a {what} one" if tag else "was not written by dynamo"
+        raise DynamoError(f"{p} {whose}; it is not replaced, move it away or choose another path")
 
 
-def write_picture(path, data: bytes) -> Path:
-    """Write ``data`` (PNG or HTML bytes) to ``path`` atomically, replacing only a picture dynamo wrote."""
-    check_picture(path)
+def write_picture(path, data: bytes, what: str) -> Path:
+    """Write ``data`` (PNG or HTML bytes) to ``path`` atomically, replacing only dynamo's ``what`` picture."""
+    check_picture(path, what)
     with atomic_path(path) as tmp:
         write_bytes(tmp, data)
     return Path(path)
 
 
-def discard_picture(path) -> None:
-    """Remove ``path`` when it is a picture dynamo wrote (a run started afresh: its old picture would mislead)."""
+def discard_picture(path, what: str) -> None:
+    """Remove ``path`` when it is dynamo's ``what`` picture (a run started afresh: its old picture would mislead)."""
     p = Path(path)
-    if p.is_file() and not p.is_symlink() and is_own_picture(p):
+    if p.is_file() and not p.is_symlink() and is_own_picture(p, what):
         p.unlink()
 
 
@@ -148,7 +164,7 @@ def curves_png(records: list[dict], title: str = "") -> bytes:
     span = f"steps {records[0]['step']}-{records[-1]['step']}, {len(records)} logged"
     fig.suptitle(f"{title}  ({span})" if title else span, fontsize=9)
     fig.subplots_adjust(left=0.06, right=0.985, bottom=0.16, top=0.82, wspace=0.3)   # not tight_layout: 1 s less
-    return figure_png(fig, "pretrain curves")
+    return figure_png(fig, CURVES_TAG)
 
 
 def write_curves(run) -> Path | None:
@@ -163,7 +179,7 @@ def write_curves(run) -> Path | None:
         title = f"{run.name}: {cfg.get('method', '?')} ({cfg.get('arch', '?')}, preset {cfg.get('preset', '?')})"
     except (OSError, ValueError, AttributeError):
         pass
-    return write_picture(run / CURVES, curves_png(records, title))
+    return write_picture(run / CURVES, curves_png(records, title), CURVES_TAG)
 
 
 # ---- probes, success, frames --------------------------------------------------------------------------------
@@ -199,22 +215,24 @@ def probe_png(results: dict[str, dict], title: str = "") -> bytes:
     if title:
         fig.suptitle(title, fontsize=9)
     fig.subplots_adjust(left=0.06, right=0.985, bottom=0.22, top=0.86 if title else 0.92, wspace=0.15)
-    return figure_png(fig, "probe")
+    return figure_png(fig, PROBE_TAG)
 
 
 def write_probe_plot(path, result: dict, encoder: str, data, k: int = 20, val_fraction: float = 0.1, seed: int = 0,
                      device=None) -> dict | None:
     """Draw ``result`` (the probe of ``encoder`` on ``data``) beside the probe of a random init of its architecture
     on the same data and split, computed here, into ``path``; returns that baseline (None: ``encoder`` is a random
-    init itself, drawn alone)."""
+    init itself, or one of an architecture its loader does not name (one line says so), drawn alone)."""
     from dynamo.eval.probes import probe_random_init, random_init_arch
 
     arch = random_init_arch(encoder)
     base = None
     if arch is not None:
         base = probe_random_init(data, arch[0], arch[1], k=k, val_fraction=val_fraction, seed=seed, device=device)
+    elif not (str(encoder) == "random" or str(encoder).startswith("random:")):
+        print(f"no random init of {encoder}'s architecture is known: its bars are drawn alone")
     results = {Path(str(encoder)).name or str(encoder): result, **({base["encoder"]: base} if base else {})}
-    write_picture(path, probe_png(results, f"probes on {Path(str(data)).name} (held-out episodes)"))
+    write_picture(path, probe_png(results, f"probes on {Path(str(data)).name} (held-out episodes)"), PROBE_TAG)
     return base
 
 
@@ -260,7 +278,7 @@ def frame_strip_png(frames: np.ndarray, title: str = "", n: int = 8) -> bytes:
 def html_report(title: str, sections: list[tuple[str, bytes, str]], text: str = "") -> bytes:
     """A self-contained HTML page: ``text`` (the tables, preformatted), then per section (heading, PNG bytes,
     caption) its picture embedded as base64."""
-    parts = ["<!DOCTYPE html>", f'{HTML_MARK} report">', '<meta charset="utf-8">',
+    parts = ["<!DOCTYPE html>", f'{HTML_MARK} {REPORT_TAG}">', '<meta charset="utf-8">',
              f"<title>{html.escape(title)}</title>",
              "<style>body{font-family:sans-serif;max-width:1400px;margin:1em auto;padding:0 1em}"
              "img{max-width:100%;border:1px solid #ddd}p{color:#444;font-size:0.9em}</style>",
@@ -272,7 +290,7 @@ def html_report(title: str, sections: list[tuple[str, bytes, str]], text: str = 
     return ("\n".join(parts) + "\n").encode()
 
 
-def stack_png(pngs: list[bytes], what: str = "report") -> bytes:
+def stack_png(pngs: list[bytes], what: str = REPORT_TAG) -> bytes:
     """The PNGs stacked top to bottom on white, each centred, as one PNG marked ``dynamo: what``."""
     from PIL import Image, PngImagePlugin
 

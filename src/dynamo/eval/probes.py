@@ -152,9 +152,13 @@ def probe(encoder_spec: str, data, k: int = 20, val_fraction: float = 0.1, seed:
 
 def random_init_arch(encoder_spec: str) -> tuple[str, dict] | None:
     """The architecture (name, kwargs) whose random init is the fair baseline of ``encoder_spec``: a run folder's own
-    (its encoder.json), ResNet18 for pretrained weights; None when the encoder is a random init itself."""
+    (its encoder.json), that of the network a ``NAME:PATH`` loader builds (R3M: its ResNet depth; VC-1 / MVP: the
+    same ViT), ResNet18 for ImageNet weights; None when the encoder is a random init itself, or when its loader
+    says nothing of its architecture."""
     import json
     from pathlib import Path
+
+    from dynamo.encoders import PRETRAINED_LOADERS, load_encoder
 
     spec = str(encoder_spec)
     if spec == "random" or spec.startswith("random:"):
@@ -167,21 +171,35 @@ def random_init_arch(encoder_spec: str) -> tuple[str, dict] | None:
         except (ValueError, TypeError, AttributeError):
             raise DynamoError(f"{cfg_path}: not an encoder config (expected a JSON object with arch and "
                               "arch_kwargs)") from None
+    if ":" in spec and spec.split(":", 1)[0] in PRETRAINED_LOADERS:
+        enc = load_encoder(spec)                            # the architecture is read off the network built
+        arch = getattr(enc, "arch", None)
+        return (str(arch), dict(getattr(enc, "arch_kwargs", None) or {})) if arch else None
     return "resnet18", {}
 
 
 def random_init_encoder(arch: str = "resnet18", arch_kwargs: dict | None = None, init_seed: int = 0):
     """``arch`` at random init (torch seed ``init_seed``), with the content key the embedding cache reads (ResNet18
-    with no kwargs: the same weights and key as ``--encoder random``)."""
+    with no kwargs: the same weights and key as ``--encoder random``). Beside :func:`dynamo.encoders.build_encoder`'s
+    names, ``resnet34`` / ``resnet50`` / ``resnet101`` (R3M's) and ``vit`` (a ViTEncoder of ``arch_kwargs``)."""
     import json
+    import re
 
     import torch
 
-    from dynamo.encoders import build_encoder
+    from dynamo.encoders import ARCHS, build_encoder
+    from dynamo.encoders.pretrained import ResNetEncoder
+    from dynamo.encoders.vit import ViTEncoder
 
     kwargs = dict(arch_kwargs or {})
     torch.manual_seed(init_seed)
-    enc = build_encoder(arch, **kwargs).eval()
+    if arch == "vit":
+        enc = ViTEncoder(**kwargs)
+    elif arch not in ARCHS and (m := re.fullmatch(r"resnet(\d+)", arch)):
+        enc = ResNetEncoder(int(m.group(1)), **kwargs)
+    else:
+        enc = build_encoder(arch, **kwargs)
+    enc = enc.eval()
     enc.weights_hash = f"random-{arch}-{init_seed}" + (f"-{json.dumps(kwargs, sort_keys=True)}" if kwargs else "")
     return enc
 

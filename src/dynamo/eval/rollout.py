@@ -157,6 +157,9 @@ def _task_for_episode(w: dict, i: int, seed: int) -> tuple[str, dict | None]:
     return w["task_plan"][int(i) % len(names)]
 
 
+MAX_TASK_LINES = 10     # a report prints the numbers of at most this many tasks (its JSON keeps every task's)
+
+
 def per_task(env_name: str, episodes: list[dict]) -> dict | None:
     """{task: the env's aggregate metrics over its episodes} (tasks in order of first appearance; tables nested in
     them, LIBERO's success_per_goal, left out) when the episodes carry a task; None when they do not."""

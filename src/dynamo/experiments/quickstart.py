@@ -56,14 +56,14 @@ def quickstart(out, world: str = "toy_fixed_arm", episodes: int = 100, image_siz
                seed: int = 0, policy: bool = True, eval_episodes: int = 50) -> dict:
     """Run (or continue) the four stages in ``out``; returns the summary written to report.json (+ its table)."""
     from dynamo.envs.collect import collect
-    from dynamo.eval.plots import check_picture
+    from dynamo.eval.plots import REPORT_TAG, check_picture
     from dynamo.eval.probes import format_probe
     from dynamo.utils import atomic_path, write_json, write_text
 
     check_quickstart(world, episodes, image_size, steps, eval_episodes)
     out = Path(out)
     for name in REPORT_PICTURES:          # a report.html / report.png dynamo did not write is refused before any work
-        check_picture(out / name)
+        check_picture(out / name, REPORT_TAG)
     t0 = time.time()
     data = out / "data" / f"{world}{image_size}-{episodes}ep-s{seed}"
     _say(f"1/4 collecting {episodes} {world} demonstrations at {image_size} px -> {data}")
@@ -255,8 +255,8 @@ def _report_stage(out: Path, data: Path, run_dir: Path, cfg, probes: dict, polic
     if curves is not None:
         sections.append(("DynaMo pretraining", curves.read_bytes(), f"Every logged step of {run_dir}/log.jsonl."))
     title = f"dynamo quickstart: DynaMo vs random init on {world}"
-    html_path = plots.write_picture(out / "report.html", plots.html_report(title, sections, text))
-    png_path = plots.write_picture(out / "report.png", plots.stack_png([s[1] for s in sections]))
+    html_path = plots.write_picture(out / "report.html", plots.html_report(title, sections, text), plots.REPORT_TAG)
+    png_path = plots.write_picture(out / "report.png", plots.stack_png([s[1] for s in sections]), plots.REPORT_TAG)
     return {"html": str(html_path), "png": str(png_path), "curves": str(curves) if curves else None}
 
 
@@ -268,14 +268,15 @@ def _report_key(summary: dict) -> str:
 def _drawn_report(out: Path, summary: dict) -> dict | None:
     """The pictures of the latest report.json when they were drawn from these very results and are all there
     (a rerun that finds every stage done then draws nothing), else None."""
-    from dynamo.eval.plots import is_own_picture
+    from dynamo.eval.plots import CURVES_TAG, REPORT_TAG, is_own_picture
 
     try:
         old = json.loads((out / "report.json").read_text()).get("pictures") or {}
     except (OSError, ValueError, AttributeError):
         return None
-    files = [out / name for name in REPORT_PICTURES] + ([Path(old["curves"])] if old.get("curves") else [])
-    if old.get("key") != _report_key(summary) or not all(is_own_picture(f) for f in files):
+    files = [(out / name, REPORT_TAG) for name in REPORT_PICTURES]
+    files += [(Path(old["curves"]), CURVES_TAG)] if old.get("curves") else []
+    if old.get("key") != _report_key(summary) or not all(is_own_picture(f, what) for f, what in files):
         return None
     return old
 

@@ -67,9 +67,10 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
                    revision: str | None = None):
     """Convert ``src`` into an EpisodeStore at ``out``, one episode at a time; returns the store.
 
-    ``src`` of a ``lerobot`` dataset may be a Hub repo id (``ORG/NAME``, not an existing path) at ``revision``
-    (default main): its snapshot in the Hugging Face cache is read, downloaded first where missing
-    (:mod:`dynamo.data.formats.hub`; ``HF_HUB_OFFLINE=1`` reads only the cache).
+    ``src`` of a ``lerobot`` dataset may be a Hub repo id (``ORG/NAME``, not an existing path, and ``ORG`` not a
+    local folder) at ``revision`` (default main): its snapshot in the Hugging Face cache is read, downloaded first
+    where missing (:mod:`dynamo.data.formats.hub`; ``HF_HUB_OFFLINE=1`` reads only the cache); ``out`` may not lie
+    inside that snapshot.
 
     ``image_size`` (S or (H, W) or 'HxW') resizes every frame with PIL's antialiased bilinear filter
     (no crop, aspect ratio not kept). Without it, cameras of different sizes are all resized to the largest
@@ -88,6 +89,10 @@ def import_dataset(fmt: str, src, out, cameras=None, action_key=None, state_key=
     if every < 1:
         raise DynamoError(f"--every: {every} is not a positive step")
     src, hub = resolve_source(fmt, src, revision, progress)
+    if hub:                             # the snapshot folder is an input too: no output inside the Hub's cache
+        from dynamo.outputs import check_inputs
+
+        check_inputs(out, [src])
     source = open_source(fmt, src, cameras=cameras, action_key=action_key, state_key=state_key, image_size=size, fps=fps)
     attrs = {
         "source_format": fmt, "source": str(Path(src).resolve()), **hub, "cameras": list(source.cameras),
