@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Franka Kitchen on the ground-truth state at CPU scale: VQ-BeT on 100 scripted-expert demos (seed 0, 64 px, so the
+# same store serves the pixel column; each episode records its planned task order), 50 evaluation rollouts (eval
+# seed 0), and BAKU conditioned on the task order (evaluated on its own orders in turn). Each step is skipped when
+# its output exists.
+set -euo pipefail
+OUT=${OUT:-/work/exp/kitchen}
+EPS=${EPS:-50}
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
+mkdir -p "$OUT"
+[ -d "$OUT/data64" ] || dynamo collect kitchen --episodes 100 --image-size 64 --seed 0 --workers 1 --out "$OUT/data64"
+run() {  # NAME ARGS...
+  local name=$1; shift
+  [ -f "$OUT/$name/policy.json" ] || dynamo train-policy --data "$OUT/data64" --encoder state --env kitchen "$@" \
+      --out "$OUT/$name" --no-progress
+  [ -f "$OUT/eval_$name.summary.json" ] || dynamo eval --policy "$OUT/$name" --env kitchen --episodes "$EPS" \
+      --workers 1 --out "$OUT/eval_$name.json" --no-progress --json | tail -1 > "$OUT/eval_$name.summary.json"
+}
+run vqbet_state_a --policy vqbet --preset pusht-state --steps 6000         # the Push-T CPU row: obs 5, chunks of 5
+run vqbet_state_b --policy vqbet --preset pusht-state --set obs_horizon=10 --set pred_horizon=1 --set action_horizon=1 --steps 6000  # Table 11's kitchen windows
+# one policy for every task order: BAKU told the episode's order (a learned embedding per order of the store;
+# evaluated on its own orders in turn, so its score is not comparable with the policies above, which meet the
+# fresh seeds' orders)
+run baku_task --policy baku --preset libero --steps 3000
