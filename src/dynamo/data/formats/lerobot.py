@@ -72,6 +72,18 @@ def column_rows(col, where: str) -> np.ndarray:
     return as_rows(x.reshape(n, -1) if n else x.reshape(0, 0), where)
 
 
+
+def read_jsonl(path) -> list:
+    """The JSON objects of a JSON-lines file (blank lines skipped); a bad line is one DynamoError naming it."""
+    rows = []
+    for i, line in enumerate(path.read_text().splitlines()):
+        if line.strip():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError as e:
+                raise DynamoError(f"{path}: line {i + 1} is not JSON ({e})") from None
+    return rows
+
 class LeRobotSource:
     format = "lerobot"
 
@@ -185,14 +197,7 @@ class LeRobotSource:
         if self.major == 2:
             path = self.root / "meta" / "episodes.jsonl"
             if path.exists():
-                rows = []
-                for i, line in enumerate(path.read_text().splitlines()):
-                    if line.strip():
-                        try:
-                            rows.append(json.loads(line))
-                        except json.JSONDecodeError as e:
-                            raise DynamoError(f"{path}: line {i + 1} is not JSON ({e})") from None
-                return self._check_rows(rows, path, [])
+                return self._check_rows(read_jsonl(path), path, [])
             n = self.info.get("total_episodes")
             if n is None:
                 raise DynamoError(f"{path}: missing, and {self.info_path} has no 'total_episodes'")
@@ -226,12 +231,7 @@ class LeRobotSource:
         jl, pqf = self.root / "meta" / "tasks.jsonl", self.root / "meta" / "tasks.parquet"
         rows = []
         if jl.exists():
-            for i, line in enumerate(jl.read_text().splitlines()):
-                if line.strip():
-                    try:
-                        rows.append(json.loads(line))
-                    except json.JSONDecodeError as e:
-                        raise DynamoError(f"{jl}: line {i + 1} is not JSON ({e})") from None
+            rows = read_jsonl(jl)
             where = jl
         elif pqf.exists():
             _, _, pq = _pa()
