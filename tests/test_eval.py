@@ -150,7 +150,7 @@ def test_a_dead_worker_is_a_clear_error():
 
 def _printed_eval(monkeypatch, capsys, env, summary) -> list[str]:
     """What `dynamo eval` prints (beside its --json line) for an evaluation that returned ``summary``."""
-    monkeypatch.setattr(rollout, "policy_factory", lambda spec, env_name: (HoldPolicy, "stub", None, env))
+    monkeypatch.setattr(rollout, "policy_factory", lambda spec, env_name, overrides=None: (HoldPolicy, "stub", None, env))
     monkeypatch.setattr(rollout, "evaluate", lambda *a, **k: {"summary": summary, "episodes": []})
     assert main(["eval", "--policy", "stub", "--env", env, "--no-progress", "--json"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()

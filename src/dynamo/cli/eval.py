@@ -17,6 +17,9 @@ def add_parser(sub):
                    help="environment name (pusht, blockpush, kitchen, libero_goal, toy; default: the policy's training env, "
                         "else pusht); libero_goal: episode i has goal i %% 10, so --episodes 100 is 10 per goal; "
                         "kitchen with a task-conditioned policy: episode i does its task i %% n (its trained orders)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a run-time setting of the trained policy, e.g. --set temperature=0 (VQ-BeT: argmax "
+                        "codes), --set action_horizon=4; recorded in the report")
     p.add_argument("--episodes", type=int, default=100, help="number of seeded rollouts (the paper: 100)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed S: episode i uses env seed 10**9 + S*100000 + i")
@@ -37,12 +40,14 @@ def add_parser(sub):
 def run(args) -> int:
     from dynamo.errors import DynamoError
     from dynamo.cli import print_json
+    from dynamo.config import parse_sets
     from dynamo.envs.base import get_spec
     from dynamo.eval.rollout import MAX_TASK_LINES, claim_outputs, evaluate, inside, policy_factory
 
     if args.env is not None:
         get_spec(args.env)
-    factory, name, policy_size, trained_env = policy_factory(args.policy, args.env)
+    overrides = parse_sets(args.set)
+    factory, name, policy_size, trained_env = policy_factory(args.policy, args.env, overrides)
     if args.env is None:
         args.env = trained_env or "pusht"
     elif trained_env and trained_env != args.env:
@@ -52,7 +57,7 @@ def run(args) -> int:
     with claim_outputs(args.policy, args.video, out, args.overwrite):
         result = evaluate(args.env, factory, args.episodes, seed=args.seed, workers=args.workers,
                           image_size=image_size, video_dir=args.video, n_videos=args.n_videos,
-                          max_steps=args.max_steps, out=out, progress=not args.no_progress)
+                          max_steps=args.max_steps, out=out, progress=not args.no_progress, overrides=overrides)
     s = {"policy": name, **result["summary"], "image_size": image_size}
     if out:
         s["report"] = out

@@ -28,6 +28,8 @@ def add_parser(sub):
                    help="instead of evaluating: write the episodes that are not held out as a new store")
     p.add_argument("--replan", action="store_true",
                    help="query the policy at every step (action_horizon 1) instead of executing its chunks")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a run-time setting of the policy, e.g. --set temperature=0 (VQ-BeT: argmax codes)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an earlier eval-offline output in --out / --write-train (only its own files)")
@@ -40,6 +42,7 @@ def add_parser(sub):
 
 def run(args) -> int:
     from dynamo.cli import print_json
+    from dynamo.config import parse_sets
     from dynamo.data.store import env_line
     from dynamo.eval.offline import evaluate_offline, format_report, held_out_episodes, parse_episodes, split_store
     from dynamo.outputs import check_output
@@ -61,7 +64,7 @@ def run(args) -> int:
         check_output(args.out, verb="eval-offline", inputs=[args.policy, args.data], overwrite=args.overwrite)
     report = evaluate_offline(args.policy, args.data, episodes=episodes, holdout=args.holdout, out=args.out,
                               replan=args.replan, plots=not args.no_plots, device=args.device,
-                              progress=not args.no_progress)
+                              progress=not args.no_progress, overrides=parse_sets(args.set))
     print(f"{env_line(report['env'], report['env_source'])}, preset: {report['preset'] or 'none'} (the policy's)")
     print(format_report(report))
     if args.out:

@@ -212,8 +212,10 @@ def train_overlap(meta: dict, data, held_out: list[int]) -> list[int] | None:
 
 
 def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None, out=None, replan: bool = False,
-                     plots: bool = True, device: str = "cpu", progress: bool = False) -> dict:
-    """Replay the held-out episodes of ``data`` through the policy in ``policy_dir``; see the module doc."""
+                     plots: bool = True, device: str = "cpu", progress: bool = False,
+                     overrides: dict | None = None) -> dict:
+    """Replay the held-out episodes of ``data`` through the policy in ``policy_dir``; see the module doc.
+    ``overrides``: run-time settings of the policy to change (``--set``, see ``load_policy``), kept in the report."""
     from tqdm.auto import tqdm
 
     from dynamo.data.store import EpisodeStore
@@ -226,7 +228,7 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
     if not store.has_action:
         raise DynamoError(f"{data}: no data/action to compare the policy with")
     held = held_out_episodes(store.n_episodes, episodes, holdout)
-    policy = load_policy(policy_dir, device=device)
+    policy = load_policy(policy_dir, device=device, overrides=overrides)
     env, env_source = policy_store_env(policy.meta, store, policy_dir)
     da = int(store.data["action"].shape[1])
     if policy.model.config.action_dim != da:
@@ -264,6 +266,8 @@ def evaluate_offline(policy_dir, data, episodes=None, holdout: int | None = None
         "held_out": None if overlap is None else not overlap,
         "image_size": {"data": list(store.image_shape), "policy": list(getattr(policy, "image_hw", None) or store.image_shape)},
     }
+    if overrides:
+        report["overrides"] = dict(overrides)
     if out is not None:
         _write_report(Path(out), report, curves, mean_a, names, plots)
         report["out"] = str(out)

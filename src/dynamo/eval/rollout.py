@@ -185,11 +185,12 @@ def task_conditioned(policy) -> bool:
 
 def evaluate(env_name: str, policy_factory: Callable, episodes: int, seed: int = 0, workers: int = 1,
              image_size: int = 96, video_dir=None, n_videos: int = 4, max_steps: int | None = None,
-             out=None, progress: bool = True, fps: int = 10) -> dict:
+             out=None, progress: bool = True, fps: int = 10, overrides: dict | None = None) -> dict:
     """Run ``episodes`` seeded episodes; returns {"summary": aggregate + timing, "episodes": [per episode]}.
 
     Videos of the first ``n_videos`` episodes go to ``video_dir`` (views side by side); ``out`` (a .json
-    path) receives the whole result. ``max_steps`` defaults to the env's registered limit.
+    path) receives the whole result. ``max_steps`` defaults to the env's registered limit. ``overrides`` (the
+    run-time settings the factory applies, ``policy_factory``) is recorded in the summary.
     """
     spec = envs.get_spec(env_name)
     if int(episodes) <= 0:
@@ -231,6 +232,8 @@ def evaluate(env_name: str, policy_factory: Callable, episodes: int, seed: int =
     steps = int(sum(r["steps"] for r in results))
     summary.update({"env": env_name, "seed": int(seed), "first_env_seed": jobs[0][1], "steps": steps,
                     "seconds": round(wall, 2), "env_steps_per_s": round(steps / max(wall, 1e-9), 1)})
+    if overrides:
+        summary["overrides"] = dict(overrides)
     result = {"summary": summary, "episodes": results}
     if out is not None:
         write_json(out, result)
@@ -254,10 +257,13 @@ def policy_env(policy) -> str | None:
     return env if env in REGISTRY else None
 
 
-def policy_factory(spec: str, env_name: str | None):
-    """(picklable factory, name, the policy's image size or None, its env or None) for --policy SPEC."""
+def policy_factory(spec: str, env_name: str | None, overrides: dict | None = None):
+    """(picklable factory, name, the policy's image size or None, its env or None) for --policy SPEC;
+    ``overrides``: run-time settings of a policy folder (``dynamo eval --set``, see ``load_policy``)."""
     from dynamo.policies.deploy import load_policy
 
+    if overrides and spec in ("expert", "random"):
+        raise DynamoError(f"--set: the {spec} policy has no settings; --set changes a trained policy's run-time settings")
     if spec == "expert":
         return functools.partial(ExpertPolicy, env_name or "pusht"), "expert", None, None
     if spec == "random":
@@ -265,10 +271,10 @@ def policy_factory(spec: str, env_name: str | None):
     path = Path(spec)
     if not path.is_dir():
         raise DynamoError(f"{spec}: not a policy folder (expected expert, random or a folder from train-policy)")
-    probe = load_policy(path)  # fail here, once, with the loader's message, before starting workers
+    probe = load_policy(path, overrides=overrides)  # fail here, once, with the loader's message, before the workers
     size, env = getattr(probe, "image_size", None), policy_env(probe)
     del probe
-    return functools.partial(load_policy, str(path)), str(path), size, env
+    return functools.partial(load_policy, str(path), overrides=overrides or None), str(path), size, env
 
 
 def inside(path, folder) -> bool:

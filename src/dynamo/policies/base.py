@@ -64,6 +64,10 @@ class PolicyConfig:
         "seed": "[0, 4294967295]",
     }
 
+    # run-time settings: read only when acting, so `dynamo eval --set` / `load_policy(overrides=)` may change them on a
+    # trained policy (LeRobot's n_action_steps); every other field shapes the weights or the training
+    RUNTIME = ("action_horizon",)
+
     def validate(self) -> None:
         """The rules that tie fields together (each field's own are in RULES)."""
         if self.action_horizon > self.pred_horizon:

@@ -264,9 +264,11 @@ class DeployedPolicy(ActionQueue):
         return self.model.act_chunk(x, goal)[0].cpu().numpy()                 # (p, da)
 
 
-def load_policy(path, device: str = "cpu") -> DeployedPolicy:
+def load_policy(path, device: str = "cpu", overrides: dict | None = None) -> DeployedPolicy:
+    """The policy folder ``path`` ready to act; ``overrides``: run-time settings to change (see
+    :func:`dynamo.policies.pretrained.load_model`), e.g. ``{"temperature": 0}`` for VQ-BeT's argmax codes."""
     path = Path(path)
-    model, meta = load_model(path)
+    model, meta = load_model(path, overrides)
     check_meta(meta, path / "policy.json")
     spec = meta.get("encoder", STATE)
     encoder = None

@@ -43,8 +43,12 @@ def read_policy_json(path: str | Path) -> dict:
         raise DynamoError(f"{p}: corrupt JSON ({str(e).splitlines()[0][:160]})") from None
 
 
-def load_model(path: str | Path) -> tuple[Policy, dict]:
-    """(policy module in eval mode, the policy.json dict) from a folder written by ``save_policy``."""
+def load_model(path: str | Path, overrides: dict | None = None) -> tuple[Policy, dict]:
+    """(policy module in eval mode, the policy.json dict) from a folder written by ``save_policy``.
+
+    ``overrides`` changes run-time settings (the config class's ``RUNTIME`` fields: VQ-BeT's code sampling
+    ``temperature``, the executed ``action_horizon``, ...) of the trained policy; any other field is refused, as
+    it would not match the weights. The returned dict's ``config`` is the one in effect; ``overrides`` lists them."""
     from safetensors.torch import load_file
 
     meta = read_policy_json(path)
@@ -54,7 +58,15 @@ def load_model(path: str | Path) -> tuple[Policy, dict]:
         cls = policy_class(meta.get("policy", "?"))
     except DynamoError as e:
         raise DynamoError(f"{Path(path) / CONFIG}: {e}") from None
-    policy = cls(config_from_dict(cls.config_class, meta["config"], f"{Path(path) / CONFIG}: policy setting"))
+    if overrides:
+        runtime = cls.config_class.RUNTIME
+        for k in overrides:
+            if k not in runtime:
+                raise DynamoError(f"--set {k}: not a run-time setting of a trained {cls.name} policy (those are: "
+                                  f"{', '.join(runtime)}); the other fields shape its weights, set them at train-policy")
+        meta = {**meta, "config": {**meta["config"], **overrides}, "overrides": dict(overrides)}
+    where = f"{Path(path) / CONFIG}: policy setting" if not overrides else f"{path} with --set: policy setting"
+    policy = cls(config_from_dict(cls.config_class, meta["config"], where))
     w = Path(path) / WEIGHTS
     if not w.is_file():
         raise DynamoError(f"{path}: no {WEIGHTS}")

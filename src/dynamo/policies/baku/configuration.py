@@ -36,6 +36,7 @@ class BakuConfig(PolicyConfig):
     lr: float = 1e-4
     weight_decay: float = 1e-4
     batch_size: int = 256
+    RUNTIME = PolicyConfig.RUNTIME + ("temporal_ensemble", "ensemble_k")
     RULES = {"n_views": ">= 1", "n_embd": ">= 1", "n_layer": ">= 1", "n_head": ">= 1", "dropout": "[0, 1)",
              "head_hidden": ">= 1", "head_depth": ">= 0", "n_tasks": ">= 0", "task_text_dim": ">= 0",
              "ensemble_k": ">= 0"}

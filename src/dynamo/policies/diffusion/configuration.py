@@ -33,6 +33,7 @@ class DiffusionConfig(PolicyConfig):
     # EMA of the weights (Diffusion Policy's EMAModel: decay = 1 - (1 + step)^-power, capped)
     ema_power: float = 0.75
     ema_max_decay: float = 0.9999
+    RUNTIME = PolicyConfig.RUNTIME + ("num_inference_steps",)
     RULES = {"n_layer": ">= 1", "n_head": ">= 1", "n_emb": ">= 1", "p_drop_emb": "[0, 1)", "p_drop_attn": "[0, 1)",
              "num_train_timesteps": ">= 1", "num_inference_steps": ">= 1",
              "beta_schedule": ("linear", "scaled_linear", "squaredcos_cap_v2", "sigmoid"),

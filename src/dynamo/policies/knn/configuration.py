@@ -19,6 +19,7 @@ class KNNConfig(PolicyConfig):
                                 # dim counts once, so k = 2 dims weigh little beside a 512-dim embedding
 
     # steps >= 0: kNN does not train, so 0 steps is fine
+    RUNTIME = PolicyConfig.RUNTIME + ("k", "temperature")
     RULES = {"k": ">= 1", "temperature": "> 0", "proprio_share": "(0, 1)", "steps": ">= 0"}
 
 

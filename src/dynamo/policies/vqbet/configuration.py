@@ -36,6 +36,7 @@ class VQBeTConfig(PolicyConfig):
     batch_size: int = 512
     lr: float = 5.5e-5
     weight_decay: float = 2e-4
+    RUNTIME = PolicyConfig.RUNTIME + ("temperature",)
     RULES = {"vq_groups": ">= 1", "vq_codes": ">= 1", "vq_dim": ">= 1", "vq_hidden": ">= 1", "vq_decay": "[0, 1)",
              "vqvae_steps": ">= 1", "vqvae_lr": "> 0", "n_layer": ">= 1", "n_head": ">= 1", "n_embd": ">= 1",
              "dropout": "[0, 1)", "focal_gamma": ">= 0", "primary_code_weight": ">= 0",
