@@ -2,7 +2,7 @@
 episodes it saw? A policy that fails there underfits (or its pipeline is broken); one that solves them but fails on
 fresh seeds does not generalise from this many demos.
 
-    OMP_NUM_THREADS=1 python benchmarks/train_seed_rollouts.py ENV POLICY [--episodes 8] [--data-seed 0]
+    OMP_NUM_THREADS=1 python benchmarks/train_seed_rollouts.py ENV POLICY [--episodes 8] [--data-seed 0] [--set temperature=0]
 
 Candidate i of ``dynamo collect --seed K`` resets with seed K*100000+i; the stores used here kept every candidate
 (the experts solved them all), so seed K*100000+i is training episode i. State-only policies roll out without
@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from dynamo.config import parse_sets
 from dynamo.envs.base import get_spec
 from dynamo.envs.episode import run_episode
 from dynamo.policies.deploy import load_policy
@@ -26,10 +27,11 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=8)
     ap.add_argument("--data-seed", type=int, default=0, help="the K of dynamo collect --seed K")
     ap.add_argument("--image-size", type=int, default=64)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="run-time settings (dynamo eval --set)")
     args = ap.parse_args()
     spec = get_spec(args.env)
     mod = importlib.import_module(spec.module)
-    policy = load_policy(args.policy)
+    policy = load_policy(args.policy, overrides=parse_sets(args.set) or None)
     render = policy.meta.get("encoder") != "state"
     env = mod.make_env(image_size=args.image_size, render=render)
     per_episode = []

@@ -231,3 +231,19 @@ def test_knn_proprio_share_decides_the_neighbour():
     d = (pol.keys[:, None] - pol.keys[None]) ** 2                   # (N, N, D)
     ratio = float(d[..., -2:].sum() / d[..., :-2].sum())
     assert 0.7 < ratio < 1.4, ratio
+
+
+def test_vqbet_cpu_defaults_per_env_are_the_calibrated_rows():
+    """The env defaults are the CPU rows measured in docs/results/<env>-vqbet-cpu; the paper's rows stay by name."""
+    from dynamo.experiments.tables import PAPER_POLICY_PRESET, POLICY_PRESET
+
+    pusht = make_policy_config("vqbet", "pusht")
+    assert (pusht.steps, pusht.n_layer, pusht.n_embd, pusht.temperature) == (24000, 3, 96, 1.0)
+    assert (pusht.obs_horizon, pusht.pred_horizon, pusht.action_horizon) == (5, 5, 5)
+    bp = make_policy_config("vqbet", "blockpush")
+    assert (bp.steps, bp.n_layer, bp.n_embd, bp.batch_size, bp.lr, bp.temperature) == (24000, 3, 96, 128, 5e-4, 0.0)
+    assert (bp.obs_horizon, bp.pred_horizon, bp.action_horizon) == (3, 1, 1)
+    paper = make_policy_config("vqbet", "blockpush-paper")                   # Table 11's Block Pushing row
+    assert (paper.batch_size, paper.lr, paper.weight_decay, paper.obs_horizon, paper.pred_horizon) == (64, 1e-4, 0.0, 3, 1)
+    assert (paper.n_layer, paper.n_embd, paper.temperature, paper.steps) == (6, 120, 1.0, None)
+    assert POLICY_PRESET["blockpush"] == "blockpush" and PAPER_POLICY_PRESET["blockpush"] == "blockpush-paper"

@@ -21,3 +21,26 @@ EPS=20 run knn1_h8 --policy knn --set k=1 --set pred_horizon=8 --set action_hori
 EPS=20 run knn1_h1 --policy knn --set k=1 --set pred_horizon=1 --set action_horizon=1
 run vqbet_state_a --policy vqbet --preset pusht-state --set obs_horizon=3 --steps 6000
 run vqbet_state_b --policy vqbet --preset pusht-state --set obs_horizon=3 --set pred_horizon=1 --set action_horizon=1 --steps 6000
+
+# --- 1,000 oracle demos (the paper's count; seed 0, so its first 100 are the store above; 636 s with one worker)
+[ -d "$OUT/data1000" ] || dynamo collect blockpush --episodes 1000 --image-size 64 --seed 0 --workers 1 --out "$OUT/data1000"
+run1000() {  # NAME TEMPERATURES ARGS...: train on data1000, evaluate at each VQ-BeT code-sampling temperature
+  local name=$1 temps=$2; shift 2   # temps "-": no --set (kNN), report eval_NAME.json
+  [ -f "$OUT/$name/policy.json" ] || dynamo train-policy --data "$OUT/data1000" --encoder state --env blockpush "$@" \
+      --out "$OUT/$name" --no-progress
+  for t in $temps; do
+    local report="$OUT/eval_${name}_t$t.json" set=(--set "temperature=$t")
+    [ "$t" = "-" ] && report="$OUT/eval_$name.json" && set=()
+    [ -f "$report" ] || dynamo eval --policy "$OUT/$name" --env blockpush --episodes "$EPS" --workers 1 "${set[@]}" \
+        --out "$report" --no-progress
+  done
+}
+run1000 knn1_h8_1000 - --policy knn --set k=1 --set pred_horizon=8 --set action_horizon=8
+run1000 vqbet_b_1000 "0 1" --policy vqbet --preset pusht-state --set obs_horizon=3 --set pred_horizon=1 --set action_horizon=1 --steps 12000
+run1000 vqbet_b_1000_24k "0 1" --policy vqbet --preset pusht-state --set obs_horizon=3 --set pred_horizon=1 --set action_horizon=1 --steps 24000
+for s in 1 2; do   # two more evaluation seeds of the chosen row (now the `blockpush` default, argmax codes)
+  [ -f "$OUT/eval_vqbet_b_1000_24k_t0_s$s.json" ] || dynamo eval --policy "$OUT/vqbet_b_1000_24k" --env blockpush \
+      --episodes "$EPS" --seed $s --workers 1 --set temperature=0 --out "$OUT/eval_vqbet_b_1000_24k_t0_s$s.json" --no-progress
+done
+python benchmarks/vqbet_errors.py "$OUT/vqbet_b_1000" "$OUT/data1000" --episodes 0-99
+python benchmarks/vqbet_errors.py "$OUT/vqbet_b_1000_24k" "$OUT/data1000" --episodes 0-99

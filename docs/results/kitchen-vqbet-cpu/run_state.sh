@@ -22,3 +22,18 @@ run vqbet_state_b --policy vqbet --preset pusht-state --set obs_horizon=10 --set
 # evaluated on its own orders in turn, so its score is not comparable with the policies above, which meet the
 # fresh seeds' orders)
 run baku_task --policy baku --preset libero --steps 3000
+
+# --- the code head (2026-12-20, later): the same policies with argmax codes, a finer tokeniser, no input noise
+# (run's own evaluation samples codes at the default temperature 1)
+evalt() {  # NAME TEMPERATURE: one more evaluation of a trained policy at that code-sampling temperature
+  [ -f "$OUT/eval_$1_t$2.json" ] || dynamo eval --policy "$OUT/$1" --env kitchen --episodes "$EPS" --workers 1 \
+      --set temperature=$2 --out "$OUT/eval_$1_t$2.json" --no-progress
+}
+evalt vqbet_state_a 0
+evalt vqbet_state_b 0
+B=(--policy vqbet --preset pusht-state --set obs_horizon=10 --set pred_horizon=1 --set action_horizon=1 --steps 6000)
+run vqbet_state_c64 "${B[@]}" --set vq_codes=64 --set vqvae_steps=1000    # 64 codes a layer: the tokeniser 6x finer
+evalt vqbet_state_c64 0
+run vqbet_state_b_n0 "${B[@]}" --set input_noise=0                        # no input noise: the seed's arm offset is legible
+evalt vqbet_state_b_n0 0
+for p in vqbet_state_b vqbet_state_c64 vqbet_state_b_n0; do python benchmarks/vqbet_errors.py "$OUT/$p" "$OUT/data64"; done

@@ -52,7 +52,7 @@ class VQBeTConfig(PolicyConfig):
 # Table 11 (window, prediction window, lr, weight decay, batch; epochs are set on the command line)
 PRESETS = {
     "kitchen": dict(batch_size=2048, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4),
-    "blockpush": dict(batch_size=64, obs_horizon=3, pred_horizon=1, action_horizon=1, lr=1e-4, weight_decay=0.0),
+    "blockpush-paper": dict(batch_size=64, obs_horizon=3, pred_horizon=1, action_horizon=1, lr=1e-4, weight_decay=0.0),
     "pusht-paper": dict(batch_size=512, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5.5e-5, weight_decay=2e-4),
     "libero": dict(batch_size=64, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4,
                    goal_conditioned=True),
@@ -62,5 +62,14 @@ PRESETS = {
     "pusht-state": dict(batch_size=128, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5e-4, weight_decay=2e-4,
                         n_layer=3, n_head=4, n_embd=96, dropout=0.0, vqvae_steps=400, input_noise=0.05),
 }
-# the default for Push-T: the CPU row, with the 6k prior steps it was measured at
-PRESETS["pusht"] = dict(PRESETS["pusht-state"], steps=6000)
+# The CPU defaults per env (docs/results/<env>-vqbet-cpu, 2-core CPU, one thread beside other jobs).
+# Push-T: the CPU row at 24k prior steps. 100 expert demos (64 px store, seed 0), ground-truth state, 50 rollouts:
+# 0.513 / 0.575 / 0.521 mean final coverage over eval seeds 0-2 (0.54 +- 0.03; 44 min of training); at 6k steps
+# 0.354 (its training-window action error is 2x larger); argmax codes (temperature 0) 0.42 at 24k, 0.14 at 6k.
+PRESETS["pusht"] = dict(PRESETS["pusht-state"], steps=24000)
+# Block Pushing: the CPU GPT with Table 11's windows (3 observations, one action a step), 24k prior steps, argmax
+# codes. 1,000 oracle demos, state, 50 rollouts: 0.96 / 0.82 / 1.08 blocks in target over eval seeds 0-2
+# (0.95 +- 0.13; 29 min of training); sampled codes (temperature 1) 0.50 at 12k steps against argmax's 0.90; from
+# 100 demos 0.10 (argmax) -- the data, not the head, limits it there. The paper's row is "blockpush-paper".
+PRESETS["blockpush"] = dict(PRESETS["pusht-state"], obs_horizon=3, pred_horizon=1, action_horizon=1, steps=24000,
+                            temperature=0.0)
