@@ -322,7 +322,7 @@ def test_policy_tasks_that_are_not_kitchen_orders_are_one_line(workers, capsys, 
 
     resets = tmp_path / "resets.txt"
     factory = functools.partial(_NotKitchenPolicy, str(resets))
-    monkeypatch.setattr(rollout, "policy_factory", lambda spec, env: (factory, "stub", None, "kitchen"))
+    monkeypatch.setattr(rollout, "policy_factory", lambda spec, env, overrides=None: (factory, "stub", None, "kitchen"))
     rc = main(["eval", "--policy", "stub", "--env", "kitchen", "--episodes", "2", "--workers", str(workers),
                "--image-size", "16", "--max-steps", "3", "--no-progress"])
     err = capsys.readouterr().err.strip()

@@ -17,6 +17,8 @@ Reference row, Push-T with ``--encoder state`` (140 scripted-expert demos at 64 
 (no training); MLP 16k steps (4 min) 0.62 / 32%; VQ-BeT 6k prior steps (7.5 min) 0.54 / 16%; Diffusion Policy
 (2-layer, 2k steps, 10 DDPM inference steps) 0.06 / 0%. The parametric heads were still improving with steps
 (MLP 4k -> 0.31, 8k -> 0.56, 16k -> 0.62): these are CPU budgets, far below the paper's (thousands of epochs).
+On 100 demos VQ-BeT needs 24k prior steps (0.54 ± 0.03 over 3 x 50 rollouts; 6k: 0.35), now the ``pusht`` default;
+the per-env VQ-BeT defaults are in ``policies/vqbet/configuration.py`` and docs/results/<env>-vqbet-cpu.
 """
 
 from dynamo.policies.factory import POLICIES, make_policy, make_policy_config, policy_class
