@@ -36,4 +36,6 @@ run vqbet_state_c64 "${B[@]}" --set vq_codes=64 --set vqvae_steps=1000    # 64 c
 evalt vqbet_state_c64 0
 run vqbet_state_b_n0 "${B[@]}" --set input_noise=0                        # no input noise: the seed's arm offset is legible
 evalt vqbet_state_b_n0 0
-for p in vqbet_state_b vqbet_state_c64 vqbet_state_b_n0; do python benchmarks/vqbet_errors.py "$OUT/$p" "$OUT/data64"; done
+OMP_NUM_THREADS=2 run vqbet_state_b12k "${B[@]}" --steps 12000          # twice the budget (the later --steps wins)
+evalt vqbet_state_b12k 0
+for p in vqbet_state_b vqbet_state_c64 vqbet_state_b_n0 vqbet_state_b12k; do python benchmarks/vqbet_errors.py "$OUT/$p" "$OUT/data64"; done
