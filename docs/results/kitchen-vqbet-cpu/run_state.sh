@@ -31,6 +31,10 @@ evalt() {  # NAME TEMPERATURE: one more evaluation of a trained policy at that c
 }
 evalt vqbet_state_a 0
 evalt vqbet_state_b 0
+for s in 1 2; do   # two more evaluation seeds of the best row (argmax codes)
+  [ -f "$OUT/eval_vqbet_state_b_t0_s$s.json" ] || dynamo eval --policy "$OUT/vqbet_state_b" --env kitchen --episodes "$EPS" \
+      --seed $s --workers 2 --set temperature=0 --out "$OUT/eval_vqbet_state_b_t0_s$s.json" --no-progress
+done
 B=(--policy vqbet --preset pusht-state --set obs_horizon=10 --set pred_horizon=1 --set action_horizon=1 --steps 6000)
 run vqbet_state_c64 "${B[@]}" --set vq_codes=64 --set vqvae_steps=1000    # 64 codes a layer: the tokeniser 6x finer
 evalt vqbet_state_c64 0
