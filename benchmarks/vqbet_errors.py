@@ -23,6 +23,7 @@ from dynamo.data.store import EpisodeStore
 from dynamo.data.windows import PolicyWindows
 from dynamo.eval.offline import parse_episodes
 from dynamo.policies.pretrained import load_model
+from dynamo.policies.vqbet.modeling import offsets_at
 
 
 @torch.no_grad()
@@ -34,10 +35,10 @@ def decompose(policy, batch: dict, seed: int = 0) -> dict:
     codes = policy.vqvae.codes(a)                                           # (B, G)
     logits, offsets = policy._heads(batch["obs"], batch["goal"])
     logits, offsets = logits[:, -1], offsets[:, -1]                          # (B, G, C), (B, G, C, p, da)
-    n, g = torch.arange(len(a))[:, None], torch.arange(c.vq_groups)[None]
+    n = torch.arange(len(a))[:, None]
 
     def chunk(k):                                                           # codes (B, G) -> (B, p, da)
-        return policy.vqvae.decode(k) + offsets[n, g, k].sum(1)
+        return policy.vqvae.decode(k) + offsets_at(offsets, k)
 
     probs = torch.softmax(logits, -1)
     gen = torch.Generator().manual_seed(seed)

@@ -27,6 +27,13 @@ def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float) -> torc
     return (-(1 - logp.exp()).pow(gamma) * logp).mean()
 
 
+def offsets_at(offsets: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
+    """sum_g off_g[c_g]: offsets (B, G, C, p, da) at codes (B, G) -> (B, p, da)."""
+    n = torch.arange(len(codes), device=codes.device)[:, None]
+    g = torch.arange(codes.shape[1], device=codes.device)[None]
+    return offsets[n, g, codes].sum(1)
+
+
 class ActionVQVAE(nn.Module):
     def __init__(self, c: VQBeTConfig):
         super().__init__()
@@ -123,17 +130,14 @@ class VQBeTPolicy(Policy):
         c = self.config
         self.vqvae.eval()
         a = batch["action"]                                               # (B, h, p, da)
-        B, h = a.shape[:2]
         codes = self.vqvae.codes(a.flatten(0, 1))                         # (B*h, G) true codes
         logits, offsets = self._heads(batch["obs"], batch["goal"])
         logits, offsets = logits.flatten(0, 1), offsets.flatten(0, 1)     # (B*h, G, C), (B*h, G, C, p, da)
         l1 = focal_loss(logits[:, 0], codes[:, 0], c.focal_gamma)
         l2 = focal_loss(logits[:, 1], codes[:, 1], c.focal_gamma) if c.vq_groups > 1 else logits.new_zeros(())
-        g = torch.arange(c.vq_groups)
-        off = offsets[torch.arange(B * h)[:, None], g[None], codes].sum(1)  # (B*h, p, da)
         with torch.no_grad():
             centers = self.vqvae.decode(codes)
-        off_loss = F.l1_loss(centers + off, a.flatten(0, 1))
+        off_loss = F.l1_loss(centers + offsets_at(offsets, codes), a.flatten(0, 1))
         loss = c.primary_code_weight * l1 + c.secondary_code_weight * l2 + c.offset_weight * off_loss
         return loss, {"focal_primary": float(l1.detach()), "focal_secondary": float(l2.detach()),
                       "offset_l1": float(off_loss.detach())}
@@ -147,6 +151,4 @@ class VQBeTPolicy(Policy):
             codes = torch.multinomial(probs.flatten(0, 1), 1).view(len(obs), c.vq_groups)
         else:
             codes = logits.argmax(-1)
-        g = torch.arange(c.vq_groups)
-        off = offsets[torch.arange(len(obs))[:, None], g[None], codes].sum(1)
-        return self.vqvae.decode(codes) + off
+        return self.vqvae.decode(codes) + offsets_at(offsets, codes)
