@@ -147,12 +147,14 @@ def test_replay_alignment_on_training_episodes(tmp_path, toy_store, capsys):
 
 
 def test_metrics_and_episode_selection():
-    from dynamo.eval.offline import held_out_episodes, mse_per_dim, parse_episodes
+    from dynamo.eval.offline import format_episodes, held_out_episodes, mse_per_dim, parse_episodes
 
     pred = np.array([[0.0, 1.0], [2.0, 1.0]])
     true = np.array([[1.0, 1.0], [0.0, 3.0]])
     assert np.allclose(mse_per_dim(pred, true), [(1 + 4) / 2, (0 + 4) / 2])
     assert parse_episodes("5,6") == [5, 6] and parse_episodes("3-5") == [3, 4, 5] and parse_episodes(None) is None
+    assert format_episodes([7, 0, 1, 2, 5, 8]) == "0-2,5,7-8" and format_episodes(range(950)) == "0-949"
+    assert parse_episodes(format_episodes([0, 1, 2, 5, 7, 8, 11])) == [0, 1, 2, 5, 7, 8, 11]
     assert held_out_episodes(7, holdout=2) == [5, 6] and held_out_episodes(7) == [6]
     assert held_out_episodes(7, episodes=[6, 5, 5]) == [5, 6]
     with pytest.raises(DynamoError, match="0..6"):

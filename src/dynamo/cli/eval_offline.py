@@ -44,7 +44,7 @@ def run(args) -> int:
     from dynamo.cli import print_json
     from dynamo.config import parse_sets
     from dynamo.data.store import env_line
-    from dynamo.eval.offline import evaluate_offline, format_report, held_out_episodes, parse_episodes, split_store
+    from dynamo.eval.offline import evaluate_offline, format_episodes, format_report, held_out_episodes, parse_episodes, split_store
     from dynamo.outputs import check_output
 
     episodes = parse_episodes(args.episodes)
@@ -54,7 +54,8 @@ def run(args) -> int:
         held = held_out_episodes(EpisodeStore(args.data).n_episodes, episodes, args.holdout)
         store = split_store(args.data, args.write_train, held, overwrite=args.overwrite)
         kept = store.attrs["episodes"]
-        print(f"dynamo eval-offline: wrote {store.path} ({store.n_episodes} training episodes {kept}; held out {held})")
+        print(f"dynamo eval-offline: wrote {store.path} ({store.n_episodes} training episodes "
+              f"{format_episodes(kept)}; held out {format_episodes(held)})")
         if args.json:
             print_json({"train": str(store.path), "train_episodes": kept, "held_out": held, "steps": store.n_steps})
         return 0

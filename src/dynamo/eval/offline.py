@@ -66,6 +66,17 @@ def parse_episodes(s) -> list[int] | None:
     return out
 
 
+def format_episodes(episodes) -> str:
+    """The inverse of parse_episodes: [0, 1, 2, 5, 7, 8] -> '0-2,5,7-8' (a store's 950 episodes print as '0-949')."""
+    runs, eps = [], sorted(int(e) for e in episodes)
+    for e in eps:
+        if runs and e == runs[-1][1] + 1:
+            runs[-1][1] = e
+        else:
+            runs.append([e, e])
+    return ",".join(str(a) if a == b else f"{a}-{b}" for a, b in runs)
+
+
 def held_out_episodes(n_episodes: int, episodes=None, holdout: int | None = None) -> list[int]:
     """The episodes to evaluate: ``episodes`` as given (0-based), or the last ``holdout`` ones (default 1)."""
     if episodes is not None and holdout is not None:
