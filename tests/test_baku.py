@@ -221,7 +221,7 @@ def _collect_named(monkeypatch, module):
     from dynamo.envs import collect as C
 
     monkeypatch.setattr(C, "env_module", lambda name: module)
-    monkeypatch.setattr(C, "_episode", lambda m, seed, size: (seed, module.expert_episode(seed, size)))
+    monkeypatch.setattr(C, "_episode", lambda m, seed, size, *_: (seed, module.expert_episode(seed, size)))
     return lambda out, n=3: C.collect("toy", n, image_size=4, out=out, progress=False)
 
 

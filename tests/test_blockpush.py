@@ -134,3 +134,39 @@ def test_dynamo_collect_blockpush(tmp_path):
         final = state[end - 1]
         assert bp.blocks_in_target(final[2:8].reshape(2, 3)[:, :2], final[8:12].reshape(2, 2), 0.05) == 2
     assert store.frames(0, 3).shape == (3, 2, 32, 32, 3)
+
+
+def test_collect_state_only_gives_the_same_demos_without_pixels(tmp_path, capsys):
+    """--state-only simulates without the renderer: the same seeds give the same states and actions as a collection
+    with pixels; the frames are zeros and anything that encodes images refuses the store in one line."""
+    from dynamo import DynamoError
+    from dynamo.cli import main
+    from dynamo.data.store import EpisodeStore
+    from dynamo.envs.collect import collect
+
+    px = collect("blockpush", episodes=2, image_size=32, out=tmp_path / "px", progress=False)
+    st = collect("blockpush", episodes=2, image_size=32, out=tmp_path / "st", progress=False, state_only=True)
+    assert px.has_pixels and not st.has_pixels and st.attrs["pixels"] == "none"
+    np.testing.assert_array_equal(st.episode_ends, px.episode_ends)
+    np.testing.assert_array_equal(st.array("state"), px.array("state"))
+    np.testing.assert_array_equal(st.array("action"), px.array("action"))
+    assert px.frames(0, 5).any() and not st.episode(0)["frames"].any()      # replay (state policies) sees zeros
+    with pytest.raises(DynamoError, match="--state-only"):
+        st.frames(0, 1)
+    # the same command with pixels is another dataset: refused, not "already complete"
+    with pytest.raises(DynamoError, match="different dataset.*pixels"):
+        collect("blockpush", episodes=2, image_size=32, out=tmp_path / "st", progress=False)
+    capsys.readouterr()
+    assert main(["collect", "pusht", "--episodes", "1", "--state-only", "--out", str(tmp_path / "p")]) == 2
+    assert main(["pretrain", "--data", str(tmp_path / "st"), "--preset", "toy", "--steps", "1",
+                 "--out", str(tmp_path / "run"), "--no-progress"]) == 2
+    assert main(["train-policy", "--data", str(tmp_path / "st"), "--encoder", "random", "--policy", "knn",
+                 "--out", str(tmp_path / "pol_px"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and "not simulated without pixels" in err[0]
+    assert all("--state-only, so it has no pixels" in line for line in err[1:])
+    assert not (tmp_path / "p").exists() and not (tmp_path / "pol_px" / "policy.json").exists()
+    # a policy on the state trains on it
+    assert main(["train-policy", "--data", str(tmp_path / "st"), "--encoder", "state", "--policy", "knn",
+                 "--out", str(tmp_path / "pol"), "--no-progress"]) == 0
+    assert EpisodeStore(tmp_path / "st").n_episodes == 2

@@ -91,7 +91,7 @@ def _fake_module(fail_odd=True):
 
 def test_failed_episodes_are_skipped_deterministically(tmp_path, monkeypatch):
     monkeypatch.setattr(C, "env_module", lambda name: _fake_module())
-    monkeypatch.setattr(C, "_episode", lambda module, seed, size: (seed, _fake_module().expert_episode(seed, size)))
+    monkeypatch.setattr(C, "_episode", lambda module, seed, size, *_: (seed, _fake_module().expert_episode(seed, size)))
     store = C.collect("toy", 3, image_size=8, seed=0, out=tmp_path / "f.zarr", progress=False)
     assert list(zarr.open_group(str(store.path))["meta"]["episode_seeds"][:]) == [0, 2, 4]
     assert store.n_episodes == 3 and list(store.episode_lengths) == [3, 5, 3]
@@ -140,7 +140,7 @@ def test_cli_collect_json(tmp_path, capsys, monkeypatch):
     import json
 
     monkeypatch.setattr(C, "env_module", lambda name: _fake_module(fail_odd=False))
-    monkeypatch.setattr(C, "_episode", lambda module, seed, size: (seed, _fake_module(False).expert_episode(seed, size)))
+    monkeypatch.setattr(C, "_episode", lambda module, seed, size, *_: (seed, _fake_module(False).expert_episode(seed, size)))
     assert main(["collect", "toy", "--episodes", "2", "--image-size", "8", "--out", str(tmp_path / "d"),
                  "--no-progress", "--json"]) == 0
     s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -180,9 +180,9 @@ def test_sigkilled_cli_collection_resumes(reference, tmp_path):
 
 def test_killed_before_the_first_episode_starts_afresh(tmp_path, monkeypatch):
     monkeypatch.setattr(C, "env_module", lambda name: _fake_module(fail_odd=False))
-    monkeypatch.setattr(C, "_episode", lambda module, seed, size: (seed, _fake_module(False).expert_episode(seed, size)))
+    monkeypatch.setattr(C, "_episode", lambda module, seed, size, *_: (seed, _fake_module(False).expert_episode(seed, size)))
 
-    def boom(module, seed, size):
+    def boom(module, seed, size, *_):
         raise KeyboardInterrupt
 
     with monkeypatch.context() as m:
@@ -201,7 +201,7 @@ def test_a_kill_at_any_write_then_rerun_gives_the_same_store(tmp_path, monkeypat
     from kill_points import kill_anywhere_then_rerun
 
     monkeypatch.setattr(C, "env_module", lambda name: _fake_module())
-    monkeypatch.setattr(C, "_episode", lambda module, seed, size: (seed, _fake_module().expert_episode(seed, size)))
+    monkeypatch.setattr(C, "_episode", lambda module, seed, size, *_: (seed, _fake_module().expert_episode(seed, size)))
     kill_anywhere_then_rerun(monkeypatch, tmp_path, lambda out: C.collect("toy", 3, image_size=8, out=out, progress=False))
 
 

@@ -18,6 +18,9 @@ def add_parser(sub):
     p.add_argument("--seed", type=int, default=0, help="dataset seed K: candidate i uses env seed K*100000+i")
     p.add_argument("--out", required=True, help="output store folder (written atomically)")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--state-only", action="store_true",
+                   help="simulate without pixels (blockpush, kitchen; several times faster): a store for policies "
+                        "on --encoder state, its frames all zeros, refused by anything that encodes images")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     p.set_defaults(func=run)
@@ -55,7 +58,7 @@ def run(args) -> int:
     resumed = (not existed) and partial_path(out).exists()
     try:
         store = collect(args.env, args.episodes, image_size=args.image_size, seed=args.seed, out=args.out,
-                        workers=args.workers, progress=not args.no_progress)
+                        workers=args.workers, progress=not args.no_progress, state_only=args.state_only)
     except BaseException:
         if state == "empty" and not out.exists():
             out.mkdir()          # the user's empty folder, as it was
@@ -66,7 +69,7 @@ def run(args) -> int:
     lengths = store.episode_lengths
     summary = {"out": str(store.path), "env": args.env, "episodes": store.n_episodes, "steps": store.n_steps,
                "mean_length": float(lengths.mean()), "image_size": args.image_size, "seconds": round(dt, 2),
-               "resumed": resumed, "already_complete": existed}
+               "resumed": resumed, "already_complete": existed, "state_only": not store.has_pixels}
     what = f"{store.n_episodes} episodes ({store.n_steps} steps, mean length {lengths.mean():.0f})"
     if existed:
         print(f"{store.path}: already complete, {what}")

@@ -299,13 +299,28 @@ class EpisodeStore:
     def attrs(self) -> dict:
         return dict(self.root.attrs)
 
+    @property
+    def has_pixels(self) -> bool:
+        """False for a state-only collection (``dynamo collect --state-only``): its frames are all zeros."""
+        return self.root.attrs.get("pixels") != "none"
+
     # ---- reading ------------------------------------------------------------------------------
+    def _no_pixels(self) -> None:
+        if not self.has_pixels:
+            raise DynamoError(f"{self.path}: collected with --state-only, so it has no pixels to encode; train a "
+                              "policy on its state (--encoder state), or collect the demos again with pixels")
+
     def frames(self, start: int, stop: int) -> np.ndarray:
-        """Frames of global steps [start, stop) as (T, V, H, W, 3) uint8."""
+        """Frames of global steps [start, stop) as (T, V, H, W, 3) uint8 (refused for a state-only store)."""
+        self._no_pixels()
+        return self._frames(start, stop)
+
+    def _frames(self, start: int, stop: int) -> np.ndarray:
         return np.stack([np.asarray(self.data[k][start:stop]) for k in self.views], axis=1)
 
     def frames_at(self, idx: np.ndarray) -> np.ndarray:
-        """Frames at arbitrary global step indices, (len(idx), V, H, W, 3) uint8."""
+        """Frames at arbitrary global step indices, (len(idx), V, H, W, 3) uint8 (refused for a state-only store)."""
+        self._no_pixels()
         idx = np.asarray(idx, dtype=np.int64)
         return np.stack([self.data[k].get_orthogonal_selection((idx,)) for k in self.views], axis=1)
 
@@ -356,9 +371,10 @@ class EpisodeStore:
         return x
 
     def episode(self, e: int) -> dict:
-        """Episode ``e``: frames (T, V, H, W, 3) uint8 and state / action (T, d) float32 (NaN / inf refused)."""
+        """Episode ``e``: frames (T, V, H, W, 3) uint8 (zeros in a state-only store) and state / action (T, d)
+        float32 (NaN / inf refused)."""
         s, t = int(self.episode_starts[e]), int(self.episode_ends[e])
-        out = {"frames": self.frames(s, t)}
+        out = {"frames": self._frames(s, t)}
         for k in ("state", "action"):
             if k in self.data:
                 x = np.asarray(self.data[k][s:t], dtype=np.float32)

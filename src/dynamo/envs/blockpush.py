@@ -323,6 +323,9 @@ class BlockPushEnv(gym.Env):
             self.sim = None
 
 
+STATE_ONLY = True   # dynamo collect --state-only: the expert reads the state; make_env(render=False) never renders
+
+
 def make_env(image_size: int = 96, seed: int | None = None, **kw) -> BlockPushEnv:
     return BlockPushEnv(BlockPushConfig(image_size=image_size, **kw), seed=seed)
 

@@ -22,6 +22,13 @@ is identical for any number of workers. The store is filled through ``EpisodeWri
 in ``<out>.partial`` until complete). A killed collection is resumed by running the same command again:
 the partial store's attrs (env, image size, seed; compared by ``dynamo.data.store.attrs_differ``) must
 match, its whole episodes are kept, and ``meta/episode_seeds`` tells where to continue.
+
+State only (``state_only=True``, ``dynamo collect --state-only``): for an env module that declares ``STATE_ONLY``
+(its expert reads the state, and ``make_env(render=False)`` skips the renderer: Block Pushing, the kitchen), the
+episodes are simulated without pixels, several times faster. The store keeps its usual layout with all-zero
+frames (they compress to almost nothing) and the attribute ``pixels = "none"``, so that anything that would read
+them (pretraining, an image encoder, a probe) is refused in one line; policies on ``--encoder state`` train on it.
+The same seeds give the same states and actions as a collection with pixels.
 """
 
 from __future__ import annotations
@@ -44,43 +51,59 @@ from dynamo.utils import worker_pool
 SEED_STRIDE = 100_000
 EVAL_SEED_BASE = 10**9
 FORMAT = "dynamo-collect-1"
+NO_PIXELS = "none"          # the store attribute ``pixels`` of a state-only collection
 
 
 def candidate_seed(seed: int, i: int) -> int:
     return int(seed) * SEED_STRIDE + int(i)
 
 
-def _episode(module: str, seed: int, image_size: int) -> tuple[int, dict]:
+def _episode(module: str, seed: int, image_size: int, state_only: bool = False) -> tuple[int, dict]:
     """Worker: (seed, one expert episode of env module ``module``) (the module goes by name: picklable)."""
-    return seed, importlib.import_module(module).expert_episode(seed, image_size)
+    mod = importlib.import_module(module)
+    if not state_only:
+        return seed, mod.expert_episode(seed, image_size)
+    env = mod.make_env(image_size=image_size, render=False)
+    try:
+        return seed, mod.expert_episode(seed, image_size, env=env)
+    finally:
+        env.close()
 
 
-def dataset_attrs(env_name: str, image_size: int, seed: int) -> dict:
-    return {"format": FORMAT, "env": env_name, "image_size": int(image_size), "seed": int(seed),
-            "seed_rule": f"seed * {SEED_STRIDE} + i, successful episodes only"}
+def dataset_attrs(env_name: str, image_size: int, seed: int, state_only: bool = False) -> dict:
+    attrs = {"format": FORMAT, "env": env_name, "image_size": int(image_size), "seed": int(seed),
+             "seed_rule": f"seed * {SEED_STRIDE} + i, successful episodes only"}
+    if state_only:
+        attrs["pixels"] = NO_PIXELS
+    return attrs
 
 
 def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, out: str | os.PathLike = "data",
             workers: int = 1, progress: bool = True, max_candidates: int | None = None,
-            on_episode: Callable[[int, dict], None] | None = None) -> EpisodeStore:
+            on_episode: Callable[[int, dict], None] | None = None, state_only: bool = False) -> EpisodeStore:
     """Collect ``episodes`` successful expert episodes of ``env_name`` into the store ``out``.
 
     ``max_candidates`` (default 3 * episodes + 20) bounds how many seeds are tried before giving up.
     ``on_episode(n_written, episode)`` is called after each written episode (progress hooks, tests).
+    ``state_only``: simulate without pixels (see the module docstring).
     One process at a time collects into ``out`` (its output lock, :func:`dynamo.outputs.output_lock`): a second is
     refused, never handed the first one's live partial store.
     """
     from dynamo.outputs import output_lock
 
     with output_lock(out, "collect"):
-        return _collect(env_name, episodes, image_size, seed, out, workers, progress, max_candidates, on_episode)
+        return _collect(env_name, episodes, image_size, seed, out, workers, progress, max_candidates, on_episode,
+                        state_only)
 
 
-def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_candidates, on_episode):
+def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_candidates, on_episode, state_only):
     spec = get_spec(env_name)           # unknown name -> DynamoError
     module = env_module(env_name)       # missing extra -> DynamoError
     if not hasattr(module, "expert_episode"):
         raise DynamoError(f"environment {env_name!r} has no scripted expert (expert_episode) to collect with")
+    if state_only and not getattr(module, "STATE_ONLY", False):
+        raise DynamoError(f"collect --state-only: {env_name}'s expert episodes are not simulated without pixels "
+                          "(envs that are: blockpush, kitchen)")
     if int(episodes) <= 0:
         raise DynamoError(f"--episodes must be positive, got {episodes}")
     if int(image_size) <= 0:
@@ -88,7 +111,7 @@ def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_c
     if int(workers) <= 0:
         raise DynamoError(f"--workers must be positive, got {workers}")
     out = Path(out)
-    attrs = dataset_attrs(env_name, image_size, seed)
+    attrs = dataset_attrs(env_name, image_size, seed, state_only)
     if getattr(module, "STATE_NAMES", None):
         attrs["state_names"] = list(module.STATE_NAMES)
     if getattr(module, "TASK_INSTRUCTIONS", None):        # multi-task envs: meta/episode_tasks indexes these
@@ -122,7 +145,7 @@ def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_c
     tried = failed = 0
     try:
         for ep_seed, ep in _episodes_in_order(spec.module, seed, next_i, image_size, workers, max_candidates - next_i,
-                                     lambda: episodes - writer.n_episodes):
+                                              lambda: episodes - writer.n_episodes, state_only):
             tried += 1
             if not ep["success"]:
                 failed += 1
@@ -151,7 +174,7 @@ def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_c
 
 
 def _episodes_in_order(module: str, seed: int, start: int, image_size: int, workers: int, budget: int,
-                       need: Callable[[], int]):
+                       need: Callable[[], int], state_only: bool = False):
     """Yield (seed, expert episode) for candidates start, start+1, ... (at most ``budget``) in seed order.
 
     With workers, up to 2 per worker run ahead, but never more than ``need()`` (episodes still wanted)."""
@@ -160,7 +183,7 @@ def _episodes_in_order(module: str, seed: int, start: int, image_size: int, work
         for s in seeds:
             if need() <= 0:
                 return
-            yield _episode(module, s, image_size)
+            yield _episode(module, s, image_size, state_only)
         return
     with worker_pool(workers) as pool:
         window: deque = deque()
@@ -170,7 +193,7 @@ def _episodes_in_order(module: str, seed: int, start: int, image_size: int, work
                 s = next(seeds, None)
                 if s is None:
                     return
-                window.append(pool.submit(_episode, module, s, image_size))
+                window.append(pool.submit(_episode, module, s, image_size, state_only))
 
         try:
             top_up()
@@ -289,6 +312,8 @@ def _check_existing(out: Path, attrs: dict) -> None:
     except DynamoError:
         raise DynamoError(f"{out}: exists and is not a dataset from `dynamo collect`; choose another --out") from None
     diff = attrs_differ(old, attrs, only_wanted=True)
+    if diff is None and old.get("pixels") != attrs.get("pixels"):     # a state-only store is not one with pixels
+        diff = f"pixels={old.get('pixels')!r}, not {attrs.get('pixels')!r}"
     if diff is not None:
         raise DynamoError(f"{out}: holds a different dataset ({diff}); choose another --out or remove it")
 

@@ -390,6 +390,9 @@ class KitchenEnv(gym.Env):
 
 
 # ---- dynamo's env-module contract ----------------------------------------------------------------
+STATE_ONLY = True   # dynamo collect --state-only: the expert reads the state; make_env(render=False) never renders
+
+
 def make_env(image_size: int = 96, seed: int | None = None, **kw) -> KitchenEnv:
     return KitchenEnv(image_size=image_size, seed=seed, **kw)
 
