@@ -302,7 +302,9 @@ class EpisodeStore:
     @property
     def has_pixels(self) -> bool:
         """False for a state-only collection (``dynamo collect --state-only``): its frames are all zeros."""
-        return self.root.attrs.get("pixels") != "none"
+        if not hasattr(self, "_has_pixels"):     # read once: frames() asks on every loader batch
+            self._has_pixels = self.root.attrs.get("pixels") != "none"
+        return self._has_pixels
 
     # ---- reading ------------------------------------------------------------------------------
     def _no_pixels(self) -> None:
