@@ -214,6 +214,37 @@ def test_collect_records_each_episodes_task_order(tmp_path, monkeypatch):
     assert instructions == [", then ".join(o) for o in orders] and kt.task_order(instructions[1]) == orders[1]
 
 
+def test_collect_orders_plans_every_demo_from_a_fixed_pool(tmp_path, capsys):
+    """`collect kitchen --set orders=2`: every demo plans one of order_pool(2) (seeded: the same seeds give the
+    same orders, unlike the default draw of 840), the store keeps env_options, a store of the default draw in the
+    same folder is refused, and a bad setting is one line naming it."""
+    from dynamo.cli import main
+    from dynamo.data.store import EpisodeStore
+
+    pool = kt.order_pool(2)
+    assert len(set(pool)) == 2 and kt.order_pool(8)[:2] == pool and len(set(kt.order_pool(840))) == 840
+    default = [kt.tasks_for_seed(s) for s in range(6)]
+    pooled = [kt.tasks_for_seed(s, orders=2) for s in range(6)]
+    assert set(pooled) == set(pool) and not set(default) <= set(pool)
+    out = tmp_path / "k2"
+    args = ["collect", "kitchen", "--episodes", "4", "--image-size", "16", "--state-only", "--no-progress"]
+    assert main([*args, "--set", "orders=2", "--out", str(out)]) == 0
+    store = EpisodeStore(out)
+    seeds = [int(s) for s in store.root["meta"]["episode_seeds"][:]]
+    assert store.attrs["env_options"] == {"orders": 2}
+    assert [kt.task_order(n) for n in store.attrs["task_names"]] == list(dict.fromkeys(
+        kt.tasks_for_seed(s, orders=2) for s in seeds))                   # the pool's orders, first appearance
+    assert main([*args, "--set", "orders=2", "--out", str(out)]) == 0   # the same dataset: already complete
+    capsys.readouterr()
+    for extra, msg in [([], r"env_options=\{'orders': 2\}, not None"),
+                       (["--set", "orders=0"], r"orders=0 is out of range; orders takes an integer in \[1, 840\]"),
+                       (["--set", "order=3"], r"unknown kitchen collect setting order \(did you mean orders\?\)")]:
+        assert main([*args, *extra, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+        assert __import__("re").search(msg, err), err
+
+
 def test_resuming_a_partial_collected_without_tasks_says_so(tmp_path, monkeypatch):
     """A kitchen partial of an older dynamo (episodes without tasks): resuming it is one line that says what it is."""
     from dynamo.envs import collect as C

@@ -21,6 +21,9 @@ def add_parser(sub):
     p.add_argument("--state-only", action="store_true",
                    help="simulate without pixels (blockpush, kitchen; several times faster): a store for policies "
                         "on --encoder state, its frames all zeros, refused by anything that encodes images")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="an env's collect setting, e.g. kitchen --set orders=8 (plan the demos from 8 task orders "
+                        "instead of all 840)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     p.set_defaults(func=run)
@@ -47,6 +50,7 @@ def _claim(out: Path) -> str:
 
 def run(args) -> int:
     from dynamo.cli import print_json
+    from dynamo.config import parse_sets
     from dynamo.data.writer import partial_path
     from dynamo.envs.collect import collect
     from dynamo.outputs import mark, read_marker
@@ -58,7 +62,8 @@ def run(args) -> int:
     resumed = (not existed) and partial_path(out).exists()
     try:
         store = collect(args.env, args.episodes, image_size=args.image_size, seed=args.seed, out=args.out,
-                        workers=args.workers, progress=not args.no_progress, state_only=args.state_only)
+                        workers=args.workers, progress=not args.no_progress, state_only=args.state_only,
+                        options=parse_sets(args.set))
     except BaseException:
         if state == "empty" and not out.exists():
             out.mkdir()          # the user's empty folder, as it was
@@ -69,7 +74,8 @@ def run(args) -> int:
     lengths = store.episode_lengths
     summary = {"out": str(store.path), "env": args.env, "episodes": store.n_episodes, "steps": store.n_steps,
                "mean_length": float(lengths.mean()), "image_size": args.image_size, "seconds": round(dt, 2),
-               "resumed": resumed, "already_complete": existed, "state_only": not store.has_pixels}
+               "resumed": resumed, "already_complete": existed, "state_only": not store.has_pixels,
+               "env_options": store.attrs.get("env_options", {})}
     what = f"{store.n_episodes} episodes ({store.n_steps} steps, mean length {lengths.mean():.0f})"
     if existed:
         print(f"{store.path}: already complete, {what}")

@@ -58,34 +58,56 @@ def candidate_seed(seed: int, i: int) -> int:
     return int(seed) * SEED_STRIDE + int(i)
 
 
-def _episode(module: str, seed: int, image_size: int, state_only: bool = False) -> tuple[int, dict]:
+def _episode(module: str, seed: int, image_size: int, state_only: bool = False,
+             options: dict | None = None) -> tuple[int, dict]:
     """Worker: (seed, one expert episode of env module ``module``) (the module goes by name: picklable)."""
     mod = importlib.import_module(module)
-    if not state_only:
+    if not state_only and not options:
         return seed, mod.expert_episode(seed, image_size)
-    env = mod.make_env(image_size=image_size, render=False)
+    env = mod.make_env(image_size=image_size, **({"render": False} if state_only else {}), **(options or {}))
     try:
         return seed, mod.expert_episode(seed, image_size, env=env)
     finally:
         env.close()
 
 
-def dataset_attrs(env_name: str, image_size: int, seed: int, state_only: bool = False) -> dict:
+def dataset_attrs(env_name: str, image_size: int, seed: int, state_only: bool = False,
+                  options: dict | None = None) -> dict:
     attrs = {"format": FORMAT, "env": env_name, "image_size": int(image_size), "seed": int(seed),
              "seed_rule": f"seed * {SEED_STRIDE} + i, successful episodes only"}
     if state_only:
         attrs["pixels"] = NO_PIXELS
+    if options:
+        attrs["env_options"] = dict(sorted(options.items()))
     return attrs
+
+
+def check_options(env_name: str, module, options: dict | None) -> dict:
+    """``dynamo collect --set`` options checked against the env module's ``COLLECT_OPTIONS`` (name -> type) and
+    ``COLLECT_RULES``: the make_env keywords that change which demonstrations are collected (the kitchen's
+    ``orders``). An env without them, or an unknown name, is one DynamoError."""
+    if not options:
+        return {}
+    kinds = getattr(module, "COLLECT_OPTIONS", None)
+    if not kinds:
+        raise DynamoError(f"collect --set {', '.join(options)}: {env_name} takes no collect settings "
+                          "(envs that do: kitchen)")
+    from dynamo.settings import check_settings
+
+    return check_settings(dict(options), kinds, getattr(module, "COLLECT_RULES", {}), where=f"{env_name} collect setting")
 
 
 def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, out: str | os.PathLike = "data",
             workers: int = 1, progress: bool = True, max_candidates: int | None = None,
-            on_episode: Callable[[int, dict], None] | None = None, state_only: bool = False) -> EpisodeStore:
+            on_episode: Callable[[int, dict], None] | None = None, state_only: bool = False,
+            options: dict | None = None) -> EpisodeStore:
     """Collect ``episodes`` successful expert episodes of ``env_name`` into the store ``out``.
 
     ``max_candidates`` (default 3 * episodes + 20) bounds how many seeds are tried before giving up.
     ``on_episode(n_written, episode)`` is called after each written episode (progress hooks, tests).
-    ``state_only``: simulate without pixels (see the module docstring).
+    ``state_only``: simulate without pixels (see the module docstring). ``options``: the env's collect settings
+    (:func:`check_options`; the kitchen's ``orders``), passed to its ``make_env`` and kept in the attrs
+    ``env_options``, so that a store collected with other options is another dataset.
     One process at a time collects into ``out`` (its output lock, :func:`dynamo.outputs.output_lock`): a second is
     refused, never handed the first one's live partial store.
     """
@@ -93,10 +115,11 @@ def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, o
 
     with output_lock(out, "collect"):
         return _collect(env_name, episodes, image_size, seed, out, workers, progress, max_candidates, on_episode,
-                        state_only)
+                        state_only, options)
 
 
-def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_candidates, on_episode, state_only):
+def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_candidates, on_episode, state_only,
+             options=None):
     spec = get_spec(env_name)           # unknown name -> DynamoError
     module = env_module(env_name)       # missing extra -> DynamoError
     if not hasattr(module, "expert_episode"):
@@ -110,8 +133,9 @@ def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_c
         raise DynamoError(f"--image-size must be positive, got {image_size}")
     if int(workers) <= 0:
         raise DynamoError(f"--workers must be positive, got {workers}")
+    options = check_options(env_name, module, options)
     out = Path(out)
-    attrs = dataset_attrs(env_name, image_size, seed, state_only)
+    attrs = dataset_attrs(env_name, image_size, seed, state_only, options)
     if getattr(module, "STATE_NAMES", None):
         attrs["state_names"] = list(module.STATE_NAMES)
     if getattr(module, "TASK_INSTRUCTIONS", None):        # multi-task envs: meta/episode_tasks indexes these
@@ -145,7 +169,7 @@ def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_c
     tried = failed = 0
     try:
         for ep_seed, ep in _episodes_in_order(spec.module, seed, next_i, image_size, workers, max_candidates - next_i,
-                                              lambda: episodes - writer.n_episodes, state_only):
+                                              lambda: episodes - writer.n_episodes, state_only, options):
             tried += 1
             if not ep["success"]:
                 failed += 1
@@ -174,7 +198,7 @@ def _collect(env_name, episodes, image_size, seed, out, workers, progress, max_c
 
 
 def _episodes_in_order(module: str, seed: int, start: int, image_size: int, workers: int, budget: int,
-                       need: Callable[[], int], state_only: bool = False):
+                       need: Callable[[], int], state_only: bool = False, options: dict | None = None):
     """Yield (seed, expert episode) for candidates start, start+1, ... (at most ``budget``) in seed order.
 
     With workers, up to 2 per worker run ahead, but never more than ``need()`` (episodes still wanted)."""
@@ -183,7 +207,7 @@ def _episodes_in_order(module: str, seed: int, start: int, image_size: int, work
         for s in seeds:
             if need() <= 0:
                 return
-            yield _episode(module, s, image_size, state_only)
+            yield _episode(module, s, image_size, state_only, options)
         return
     with worker_pool(workers) as pool:
         window: deque = deque()
@@ -193,7 +217,7 @@ def _episodes_in_order(module: str, seed: int, start: int, image_size: int, work
                 s = next(seeds, None)
                 if s is None:
                     return
-                window.append(pool.submit(_episode, module, s, image_size, state_only))
+                window.append(pool.submit(_episode, module, s, image_size, state_only, options))
 
         try:
             top_up()
@@ -312,8 +336,9 @@ def _check_existing(out: Path, attrs: dict) -> None:
     except DynamoError:
         raise DynamoError(f"{out}: exists and is not a dataset from `dynamo collect`; choose another --out") from None
     diff = attrs_differ(old, attrs, only_wanted=True)
-    if diff is None and old.get("pixels") != attrs.get("pixels"):     # a state-only store is not one with pixels
-        diff = f"pixels={old.get('pixels')!r}, not {attrs.get('pixels')!r}"
+    for key in ("pixels", "env_options"):     # a state-only store is not one with pixels, nor orders=8 the default
+        if diff is None and old.get(key) != attrs.get(key):
+            diff = f"{key}={old.get(key)!r}, not {attrs.get(key)!r}"
     if diff is not None:
         raise DynamoError(f"{out}: holds a different dataset ({diff}); choose another --out or remove it")
 

@@ -207,15 +207,44 @@ def tasks_done(qpos: np.ndarray) -> list[str]:
     return [k for k, d in task_distances(qpos).items() if d < BONUS_THRESH]
 
 
-def tasks_for_seed(seed: int | None, rng: np.random.Generator | None = None) -> tuple[str, ...]:
+N_ORDERS = 840                 # 7 * 6 * 5 * 4 ordered draws of 4 of the 7 tasks
+ORDER_POOL_SEED = 566          # the generator of order_pool's fixed list
+
+
+def tasks_for_seed(seed: int | None, rng: np.random.Generator | None = None,
+                   orders: int | None = None) -> tuple[str, ...]:
     """The episode's 4 planned tasks, in order: a draw of 4 of the 7 tasks (a random permutation) from a
-    generator seeded by ``seed`` (independent of the reset noise's), or from ``rng`` when seed is None."""
+    generator seeded by ``seed`` (independent of the reset noise's), or from ``rng`` when seed is None.
+    ``orders`` = k: instead one of the k orders of :func:`order_pool` (uniformly), from the same generator."""
     if seed is not None:
         rng = np.random.default_rng([int(seed), 7])
     elif rng is None:
         rng = np.random.default_rng()
+    if orders is not None:
+        pool = order_pool(orders)
+        return pool[int(rng.integers(len(pool)))]
     order = rng.permutation(len(TASKS))[:N_EPISODE_TASKS]
     return tuple(TASKS[i] for i in order)
+
+
+def order_pool(k: int) -> list[tuple[str, ...]]:
+    """A fixed list of ``k`` distinct task orders (1 <= k <= 840), each pool the first k of the next: what a store
+    collected with ``dynamo collect kitchen --set orders=k`` plans its demonstrations from. Human demonstration sets
+    repeat a few orders (the paper's 566 kitchen demos: a public LeRobot copy lists 8 tasks), where the expert's
+    default draw (one of 840 per episode) gives about one demo per order."""
+    if not (_is_int(k) and 1 <= int(k) <= N_ORDERS):
+        raise DynamoError(f"kitchen: orders={k!r} is not a number of task orders in [1, {N_ORDERS}]")
+    rng = np.random.default_rng(ORDER_POOL_SEED)
+    pool: list[tuple[str, ...]] = []
+    while len(pool) < int(k):
+        order = tuple(TASKS[i] for i in rng.permutation(len(TASKS))[:N_EPISODE_TASKS])
+        if order not in pool:
+            pool.append(order)
+    return pool
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
 
 
 # ---- an episode's task, for multi-task stores and task-conditioned policies --------------------------------------
@@ -252,7 +281,7 @@ class KitchenEnv(gym.Env):
 
     def __init__(self, image_size: int = 96, seed: int | None = None, max_steps: int = MAX_STEPS,
                  render: bool = True, init_noise: float = 0.02, tasks: tuple[str, ...] | None = None,
-                 camera: dict | None = None, light_arm: bool = True):
+                 camera: dict | None = None, light_arm: bool = True, orders: int | None = None):
         if int(image_size) <= 0:
             raise DynamoError(f"kitchen: image size must be positive, got {image_size}")
         gl.check_size(image_size, "kitchen")
@@ -265,6 +294,9 @@ class KitchenEnv(gym.Env):
         self.render_pixels = bool(render)
         self.init_noise = float(init_noise)
         self.fixed_tasks = tuple(tasks) if tasks is not None else None
+        if orders is not None:
+            order_pool(orders)                          # checks it: a DynamoError naming the value
+        self.orders = None if orders is None else int(orders)   # plan each episode from order_pool(orders)
         self.render_mode = "rgb_array"
         self.model = load_model()
         if light_arm:
@@ -286,7 +318,7 @@ class KitchenEnv(gym.Env):
         self._rng = np.random.default_rng(seed)
         self._default_seed = seed
         self.episode_seed: int | None = None
-        self.tasks: tuple[str, ...] = self.fixed_tasks or tasks_for_seed(seed, self._rng)
+        self.tasks: tuple[str, ...] = self.fixed_tasks or tasks_for_seed(seed, self._rng, self.orders)
         self.completed: list[str] = []
         self.t = 0
         self._reset_sim(np.zeros(7))
@@ -305,7 +337,7 @@ class KitchenEnv(gym.Env):
         elif self.fixed_tasks is not None:
             tasks = self.fixed_tasks
         else:
-            tasks = tasks_for_seed(seed, self._rng)
+            tasks = tasks_for_seed(seed, self._rng, self.orders)
         bad = [t for t in tasks if t not in TASKS]
         if bad:
             raise DynamoError(f"kitchen: unknown task(s) {bad}; known: {', '.join(TASKS)}")
@@ -391,6 +423,9 @@ class KitchenEnv(gym.Env):
 
 # ---- dynamo's env-module contract ----------------------------------------------------------------
 STATE_ONLY = True   # dynamo collect --state-only: the expert reads the state; make_env(render=False) never renders
+# dynamo collect kitchen --set KEY=VALUE: make_env options that change which demonstrations are collected
+COLLECT_OPTIONS = {"orders": int}                 # plan each demo from order_pool(orders) instead of all 840 orders
+COLLECT_RULES = {"orders": f"[1, {N_ORDERS}]"}
 
 
 def make_env(image_size: int = 96, seed: int | None = None, **kw) -> KitchenEnv:
@@ -437,7 +472,7 @@ def episode_task(env: KitchenEnv, seed: int) -> str:
     tasks when it has them, else ``tasks_for_seed(seed)`` (what ``env.reset(seed=seed)`` plans). The rollout harness
     asks for it only for a task-conditioned policy that lists no tasks of its own; one that does (BAKU's
     ``task_names``) is evaluated on its own orders in turn, through :func:`task_reset_options`."""
-    return task_name(env.fixed_tasks or tasks_for_seed(seed))
+    return task_name(env.fixed_tasks or tasks_for_seed(seed, orders=env.orders))
 
 
 def task_reset_options(task) -> dict:
