@@ -43,3 +43,29 @@ evalt vqbet_state_b_n0 0
 OMP_NUM_THREADS=2 run vqbet_state_b12k "${B[@]}" --steps 12000          # twice the budget (the later --steps wins)
 evalt vqbet_state_b12k 0
 for p in vqbet_state_b vqbet_state_c64 vqbet_state_b_n0 vqbet_state_b12k; do python benchmarks/vqbet_errors.py "$OUT/$p" "$OUT/data64"; done
+
+# --- the paper's demo count (2026-12-21): row b on 566 state-only demos (the first 100 are data64), the same 6,000
+# prior steps, argmax codes over 3 evaluation seeds and sampled codes at seed 0
+[ -d "$OUT/data566s" ] || dynamo collect kitchen --episodes 566 --image-size 64 --seed 0 --state-only --workers 1 \
+    --out "$OUT/data566s"
+[ -f "$OUT/vqbet_state_b566/policy.json" ] || dynamo train-policy --data "$OUT/data566s" --encoder state --env kitchen \
+    "${B[@]}" --out "$OUT/vqbet_state_b566" --no-progress
+for s in 0 1 2; do
+  [ -f "$OUT/eval_vqbet_state_b566_t0_s$s.json" ] || dynamo eval --policy "$OUT/vqbet_state_b566" --env kitchen \
+      --episodes "$EPS" --seed $s --workers 1 --set temperature=0 --out "$OUT/eval_vqbet_state_b566_t0_s$s.json" --no-progress
+done
+evalt vqbet_state_b566 1
+python benchmarks/vqbet_errors.py "$OUT/vqbet_state_b566" "$OUT/data566s"
+
+# --- the order distribution (2026-12-21): row b on 100 state-only demos planned from 8 task orders (collect --set
+# orders=8: order_pool(8), about 12 demos an order) instead of one of 840 per demo; the same budget and evaluation
+[ -d "$OUT/data100s_o8" ] || dynamo collect kitchen --episodes 100 --image-size 64 --seed 0 --state-only --set orders=8 \
+    --workers 1 --out "$OUT/data100s_o8"
+[ -f "$OUT/vqbet_state_b_o8/policy.json" ] || dynamo train-policy --data "$OUT/data100s_o8" --encoder state --env kitchen \
+    "${B[@]}" --out "$OUT/vqbet_state_b_o8" --no-progress
+for s in 0 1 2; do
+  [ -f "$OUT/eval_vqbet_state_b_o8_t0_s$s.json" ] || dynamo eval --policy "$OUT/vqbet_state_b_o8" --env kitchen \
+      --episodes "$EPS" --seed $s --workers 1 --set temperature=0 --out "$OUT/eval_vqbet_state_b_o8_t0_s$s.json" --no-progress
+done
+evalt vqbet_state_b_o8 1
+python benchmarks/vqbet_errors.py "$OUT/vqbet_state_b_o8" "$OUT/data100s_o8"
