@@ -245,6 +245,37 @@ def test_collect_orders_plans_every_demo_from_a_fixed_pool(tmp_path, capsys):
         assert __import__("re").search(msg, err), err
 
 
+def test_action_noise_perturbs_execution_not_the_recorded_action():
+    """action_noise (collect --set action_noise=S): the env executes the command plus seeded noise, so the same
+    commands drift from a noise-free env's, the same seed drifts the same way, and the expert's recorded actions
+    are its clean commands (its closed loop corrects the drift: the demo shows recoveries)."""
+    from dynamo.errors import DynamoError
+
+    def states(noise, seed=3):
+        env = kt.make_env(image_size=16, render=False, action_noise=noise)
+        env.reset(seed=seed)
+        out = [env.step(np.full(9, 0.3, np.float32))[0]["state"] for _ in range(5)]
+        env.close()
+        return np.stack(out)
+
+    clean, noisy = states(0.0), states(0.1)
+    assert np.abs(noisy[:, :7] - clean[:, :7]).max() > 1e-3 and np.array_equal(noisy, states(0.1))
+    assert not np.array_equal(noisy, states(0.1, seed=4) - states(0.0, seed=4) + clean)
+    runs = {}
+    for noise in (0.0, 0.1):
+        env = kt.make_env(image_size=16, render=False, action_noise=noise)
+        expert, said = kt.make_expert(env), []
+        logged = type("Logged", (), {"reset": lambda self: expert.reset(),
+                                     "act": lambda self, obs: said.append(expert.act(obs)) or said[-1]})()
+        runs[noise] = (run_episode(env, logged, 0, 60), said)
+        env.close()
+    (clean_run, _), (noisy_run, said) = runs[0.0], runs[0.1]
+    assert np.array_equal(noisy_run["action"][: len(said)], np.stack(said).astype(np.float32))   # recorded: commands
+    assert np.abs(noisy_run["state"][:, :7] - clean_run["state"][:, :7]).max() > 1e-3   # executed: perturbed
+    with pytest.raises(DynamoError, match=r"action_noise=2\.0 is not a noise std in \[0, 1\]"):
+        kt.make_env(image_size=16, render=False, action_noise=2.0)
+
+
 def test_resuming_a_partial_collected_without_tasks_says_so(tmp_path, monkeypatch):
     """A kitchen partial of an older dynamo (episodes without tasks): resuming it is one line that says what it is."""
     from dynamo.envs import collect as C

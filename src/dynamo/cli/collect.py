@@ -22,8 +22,9 @@ def add_parser(sub):
                    help="simulate without pixels (blockpush, kitchen; several times faster): a store for policies "
                         "on --encoder state, its frames all zeros, refused by anything that encodes images")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="an env's collect setting, e.g. kitchen --set orders=8 (plan the demos from 8 task orders "
-                        "instead of all 840)")
+                   help="an env's collect setting: kitchen --set orders=8 (plan the demos from 8 task orders "
+                        "instead of all 840), --set action_noise=0.1 (execute the expert's action plus noise, "
+                        "record the clean one)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     p.set_defaults(func=run)

@@ -94,7 +94,8 @@ def check_options(env_name: str, module, options: dict | None) -> dict:
                           "(envs that do: kitchen)")
     from dynamo.settings import check_settings
 
-    return check_settings(dict(options), kinds, getattr(module, "COLLECT_RULES", {}), where=f"{env_name} collect setting")
+    rules = getattr(module, "COLLECT_RULES", {})
+    return check_settings(dict(options), kinds, rules, where=f"{env_name} collect setting")
 
 
 def collect(env_name: str, episodes: int, image_size: int = 96, seed: int = 0, out: str | os.PathLike = "data",

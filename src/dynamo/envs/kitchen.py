@@ -49,6 +49,12 @@ and, unlike ``osmesa``, needs no extra package (libosmesa6); the two measured th
 imported before this module without ``MUJOCO_GL`` and there is no display, the EGL context is swapped in.
 ``render=False`` gives all-zero pixels (state-only rollouts).
 
+Collection settings (``dynamo collect kitchen --set KEY=VALUE``, ``COLLECT_OPTIONS``): ``orders=k`` plans every
+demo from the fixed pool of k orders of :func:`order_pool` instead of one of all 840; ``action_noise=s`` executes
+the expert's action plus seeded Gaussian noise of std s (the env adds it in ``step``) while the store records the
+clean command, so that the closed-loop expert's demos show recoveries from small perturbations (DART, Laskey et
+al. 2017). Both are kept in the store's attrs ``env_options``.
+
 Measured on 2 CPU cores (benchmarks/kitchen_env.py, docs/results/kitchen): ~410 env steps/s without
 rendering, ~80 with one 64-128 px view, ~62 at 224 px; the scripted expert completes its 4 planned tasks on
 100/100 fresh seeds (mean 253 steps, max 331 of ``MAX_STEPS`` = 400), a uniform random policy 0.05 tasks.
@@ -281,7 +287,8 @@ class KitchenEnv(gym.Env):
 
     def __init__(self, image_size: int = 96, seed: int | None = None, max_steps: int = MAX_STEPS,
                  render: bool = True, init_noise: float = 0.02, tasks: tuple[str, ...] | None = None,
-                 camera: dict | None = None, light_arm: bool = True, orders: int | None = None):
+                 camera: dict | None = None, light_arm: bool = True, orders: int | None = None,
+                 action_noise: float = 0.0):
         if int(image_size) <= 0:
             raise DynamoError(f"kitchen: image size must be positive, got {image_size}")
         gl.check_size(image_size, "kitchen")
@@ -297,6 +304,10 @@ class KitchenEnv(gym.Env):
         if orders is not None:
             order_pool(orders)                          # checks it: a DynamoError naming the value
         self.orders = None if orders is None else int(orders)   # plan each episode from order_pool(orders)
+        if not (isinstance(action_noise, (int, float)) and 0.0 <= float(action_noise) <= 1.0):
+            raise DynamoError(f"kitchen: action_noise={action_noise!r} is not a noise std in [0, 1]")
+        self.action_noise = float(action_noise)     # DART-style: executed = commanded + N(0, noise^2), per episode
+        self._noise_rng = np.random.default_rng([0 if seed is None else int(seed), 11])
         self.render_mode = "rgb_array"
         self.model = load_model()
         if light_arm:
@@ -331,6 +342,8 @@ class KitchenEnv(gym.Env):
         if seed is not None:
             self._rng = np.random.default_rng(int(seed))
         self.episode_seed = seed
+        if seed is not None:
+            self._noise_rng = np.random.default_rng([int(seed), 11])
         options = options or {}
         if "tasks" in options:
             tasks = tuple(options["tasks"])
@@ -357,7 +370,10 @@ class KitchenEnv(gym.Env):
         mujoco.mj_forward(m, d)
 
     def step(self, action):
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(9), -1.0, 1.0)
+        a = np.asarray(action, dtype=np.float64).reshape(9)
+        if self.action_noise > 0:            # the recorded action stays the commanded one: the demos show recoveries
+            a = a + self._noise_rng.normal(0.0, self.action_noise, 9)
+        a = np.clip(a, -1.0, 1.0)
         d = self.data
         target = d.qpos[:9] + ACTION_SCALE * a * self.dt
         d.ctrl[:] = np.clip(target, POS_BOUNDS[:, 0], POS_BOUNDS[:, 1])
@@ -424,8 +440,9 @@ class KitchenEnv(gym.Env):
 # ---- dynamo's env-module contract ----------------------------------------------------------------
 STATE_ONLY = True   # dynamo collect --state-only: the expert reads the state; make_env(render=False) never renders
 # dynamo collect kitchen --set KEY=VALUE: make_env options that change which demonstrations are collected
-COLLECT_OPTIONS = {"orders": int}                 # plan each demo from order_pool(orders) instead of all 840 orders
-COLLECT_RULES = {"orders": f"[1, {N_ORDERS}]"}
+COLLECT_OPTIONS = {"orders": int,                 # plan each demo from order_pool(orders) instead of all 840 orders
+                   "action_noise": float}          # execute the expert's action + N(0, s^2), record the clean one
+COLLECT_RULES = {"orders": f"[1, {N_ORDERS}]", "action_noise": "[0, 1]"}
 
 
 def make_env(image_size: int = 96, seed: int | None = None, **kw) -> KitchenEnv:
