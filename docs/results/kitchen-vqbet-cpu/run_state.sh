@@ -69,3 +69,18 @@ for s in 0 1 2; do
 done
 evalt vqbet_state_b_o8 1
 python benchmarks/vqbet_errors.py "$OUT/vqbet_state_b_o8" "$OUT/data100s_o8"
+
+# --- demos with recoveries (2026-12-21): row b on 100 state-only demos whose execution is perturbed (collect --set
+# action_noise=0.1: the expert's command plus N(0, 0.1^2) executed, the command recorded), the same seeds and budget
+[ -d "$OUT/data100s_n01" ] || dynamo collect kitchen --episodes 100 --image-size 64 --seed 0 --state-only \
+    --set action_noise=0.1 --workers 1 --out "$OUT/data100s_n01"
+[ -f "$OUT/vqbet_state_b_n01/policy.json" ] || dynamo train-policy --data "$OUT/data100s_n01" --encoder state \
+    --env kitchen "${B[@]}" --out "$OUT/vqbet_state_b_n01" --no-progress
+for s in 0 1 2; do
+  [ -f "$OUT/eval_vqbet_state_b_n01_t0_s$s.json" ] || dynamo eval --policy "$OUT/vqbet_state_b_n01" --env kitchen \
+      --episodes "$EPS" --seed $s --workers 1 --set temperature=0 --out "$OUT/eval_vqbet_state_b_n01_t0_s$s.json" --no-progress
+done
+evalt vqbet_state_b_n01 1
+python benchmarks/vqbet_errors.py "$OUT/vqbet_state_b_n01" "$OUT/data100s_n01"
+python benchmarks/rollout_drift.py "$OUT/vqbet_state_b_n01" "$OUT/data100s_n01" --episodes 10 --set temperature=0 \
+    --ignore 26-29 --every 20
