@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import functools
 import importlib.util
 import os
 import sys
@@ -233,24 +234,23 @@ def tasks_for_seed(seed: int | None, rng: np.random.Generator | None = None,
     return tuple(TASKS[i] for i in order)
 
 
-def order_pool(k: int) -> list[tuple[str, ...]]:
+def order_pool(k: int) -> tuple[tuple[str, ...], ...]:
     """A fixed list of ``k`` distinct task orders (1 <= k <= 840), each pool the first k of the next: what a store
     collected with ``dynamo collect kitchen --set orders=k`` plans its demonstrations from. Human demonstration sets
     repeat a few orders (the paper's 566 kitchen demos: a public LeRobot copy lists 8 tasks), where the expert's
     default draw (one of 840 per episode) gives about one demo per order."""
-    if not (_is_int(k) and 1 <= int(k) <= N_ORDERS):
-        raise DynamoError(f"kitchen: orders={k!r} is not a number of task orders in [1, {N_ORDERS}]")
+    from dynamo.settings import check_value
+
+    return _order_pool(check_value("orders", k, int, f"[1, {N_ORDERS}]", where="kitchen"))
+
+
+@functools.lru_cache(maxsize=8)
+def _order_pool(k: int) -> tuple[tuple[str, ...], ...]:   # cached: every reset of an orders=k env draws from it
     rng = np.random.default_rng(ORDER_POOL_SEED)
-    pool: list[tuple[str, ...]] = []
-    while len(pool) < int(k):
-        order = tuple(TASKS[i] for i in rng.permutation(len(TASKS))[:N_EPISODE_TASKS])
-        if order not in pool:
-            pool.append(order)
-    return pool
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+    pool: dict[tuple[str, ...], None] = {}
+    while len(pool) < k:
+        pool.setdefault(tuple(TASKS[i] for i in rng.permutation(len(TASKS))[:N_EPISODE_TASKS]))
+    return tuple(pool)
 
 
 # ---- an episode's task, for multi-task stores and task-conditioned policies --------------------------------------
