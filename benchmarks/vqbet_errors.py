@@ -8,7 +8,8 @@ of the constant mean action, for:
 - ``true codes``: the prior's offsets at the true codes (what the offset loss trains; a perfect code head);
 - ``argmax``: the prior's argmax codes and their offsets (``dynamo eval --set temperature=0``);
 - ``sampled``: codes sampled at temperature 1 (the default), one draw per window;
-and each residual layer's code accuracy under argmax and mean probability of the true code. A large gap between
+and each residual layer's code accuracy under argmax and mean probability of the true code (with
+``sequential_codes``, the later layers' probability given the true primary code). A large gap between
 ``true codes`` and ``argmax`` / ``sampled`` says the code head, not the offsets, limits the policy.
 """
 
@@ -33,17 +34,16 @@ def decompose(policy, batch: dict, seed: int = 0) -> dict:
     a = batch["action"][:, -1]                                              # (B, p, da) chunk at the last position
     base = ((a - a.mean(0)) ** 2).mean()
     codes = policy.vqvae.codes(a)                                           # (B, G)
-    logits, offsets = policy._heads(batch["obs"], batch["goal"])
-    logits, offsets = logits[:, -1], offsets[:, -1]                          # (B, G, C), (B, G, C, p, da)
+    y = policy._trunk(batch["obs"], batch["goal"])[:, -1]                   # (B, E) the last position
+    logits, offsets = policy._logits(y, codes[:, 0]), policy._offsets(y)     # (B, G, C), (B, G, C, p, da)
     n = torch.arange(len(a))[:, None]
 
     def chunk(k):                                                           # codes (B, G) -> (B, p, da)
         return policy.vqvae.decode(k) + offsets_at(offsets, k)
 
-    probs = torch.softmax(logits, -1)
-    gen = torch.Generator().manual_seed(seed)
-    sampled = torch.multinomial(probs.flatten(0, 1), 1, generator=gen).view(len(a), c.vq_groups)
-    argmax = logits.argmax(-1)
+    probs = torch.softmax(logits, -1)                                       # later layers told the true c_1
+    sampled = policy.choose_codes(y, 1.0, torch.Generator().manual_seed(seed))
+    argmax = policy.choose_codes(y, 0.0)                                    # with sequential codes, told its own c_1
 
     def ratio(x):
         return float(((x - a) ** 2).mean() / base)

@@ -247,3 +247,32 @@ def test_vqbet_cpu_defaults_per_env_are_the_calibrated_rows():
     assert (paper.batch_size, paper.lr, paper.weight_decay, paper.obs_horizon, paper.pred_horizon) == (64, 1e-4, 0.0, 3, 1)
     assert (paper.n_layer, paper.n_embd, paper.temperature, paper.steps) == (6, 120, 1.0, None)
     assert POLICY_PRESET["blockpush"] == "blockpush" and PAPER_POLICY_PRESET["blockpush"] == "blockpush-paper"
+
+
+def test_vqbet_sequential_codes_tell_the_later_layers_the_primary_code():
+    """With sequential_codes the secondary logits are p(c_2 | y, c_1): trained on the true c_1, chosen after it at
+    inference; the default keeps one independent head for every layer."""
+    torch.manual_seed(0)
+    feats, acts, ends = two_mode_world()
+    assert make_policy_config("vqbet", None).sequential_codes is False
+    pol = build("vqbet", feats, acts, steps=300, sequential_codes=True, temperature=0.0)
+    assert not hasattr(build("vqbet", feats, acts), "next_code_head")
+    w = PolicyWindows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
+    fit(pol, w, progress=False)
+    pol.eval()
+    b = pol.normalize_batch(w.batch(torch.arange(0, len(w), 3)), train=False)
+    with torch.no_grad():
+        y = pol._trunk(b["obs"], b["goal"])[:, -1]                              # (B, E)
+        codes = pol.choose_codes(y, 0.0)
+        c1 = pol.code_head(y).argmax(-1)
+        told = torch.cat([y, torch.nn.functional.one_hot(c1, pol.config.vq_codes).float()], -1)
+        assert torch.equal(codes[:, 0], c1)
+        assert torch.equal(codes[:, 1], pol.next_code_head(told).argmax(-1))     # the secondary told the chosen c_1
+        # the training loss's secondary term reads the true primary code (teacher forcing), by hand:
+        true = pol.vqvae.codes(b["action"][:, -1])
+        logits = pol._logits(y, true[:, 0])
+        other = pol._logits(y, (true[:, 0] + 1) % pol.config.vq_codes)
+        assert torch.equal(logits[:, 0], other[:, 0]) and not torch.allclose(logits[:, 1], other[:, 1])
+    # argmax codes at a 50/50 fork: every action on one of the two modes (+1, -1), none between them
+    first = pol.act_chunk(w.batch(torch.arange(0, len(w), 3))["obs"])[:, 0, 0]
+    assert ((first - 1).abs() < 0.35).logical_or((first + 1).abs() < 0.35).all(), first

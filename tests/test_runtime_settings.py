@@ -44,10 +44,11 @@ def test_temperature_zero_makes_vqbet_deterministic_and_is_reported(vqbet_dir):
     # it is the argmax codes' chunk: decode(argmax codes) + their offsets
     m = dep.model
     x = torch.randn(1, 2, 5, generator=torch.Generator().manual_seed(1))
-    logits, offsets = m._heads(m.obs_norm(x), None)
-    codes = logits[:, -1].argmax(-1)
+    y = m._trunk(m.obs_norm(x), None)[:, -1]
+    logits, offsets = m._logits(y), m._offsets(y)
+    codes = logits.argmax(-1)
     g = torch.arange(m.config.vq_groups)
-    want = m.vqvae.decode(codes) + offsets[:, -1][torch.arange(1)[:, None], g[None], codes].sum(1)
+    want = m.vqvae.decode(codes) + offsets[torch.arange(1)[:, None], g[None], codes].sum(1)
     torch.testing.assert_close(argmax[0], m.action_norm.unnormalize(want)[0])
     assert json.loads((vqbet_dir / "policy.json").read_text())["config"]["temperature"] == 1.0  # the folder is kept
 

@@ -30,6 +30,7 @@ class VQBeTConfig(PolicyConfig):
     focal_gamma: float = 2.0
     primary_code_weight: float = 5.0
     secondary_code_weight: float = 0.5
+    sequential_codes: bool = False    # later layers' code head is told the primary code (VQ-BeT's sequentially_select)
     offset_weight: float = 100.0      # L1 offset loss on normalised actions
     temperature: float = 1.0          # code sampling temperature at inference (0: argmax)
     # Table 11, Push-T

@@ -7,7 +7,10 @@ Phase 2 (prior): GPT over [goal?, o_{t-h+1}, ..., o_t] (causal); at each observa
     offset head -> an action-chunk offset per layer and code                        (G, C, p*da)
     loss = 5 * focal(c_1) + 0.5 * focal(c_2) + w_off * |A - (dec(sum_g e_g[c_g]) + sum_g off_g[c_g])|_1
 with the true codes c_g of A (focal loss gamma 2). At inference the codes of the last position are sampled from the
-code head's softmax (per layer), and the chunk is dec(sum_g e_g[c_g]) + sum_g off_g[c_g].
+code head's softmax (per layer; argmax at temperature 0), and the chunk is dec(sum_g e_g[c_g]) + sum_g off_g[c_g].
+With ``sequential_codes`` the later layers' logits are p(c_g | y, c_1): their head also reads one_hot(c_1) (the true
+c_1 in training, the chosen one at inference), so that at a fork between two primary codes the secondary code is the
+chosen branch's, not a compromise of both.
 """
 
 from __future__ import annotations
@@ -93,7 +96,10 @@ class VQBeTPolicy(Policy):
         self.obs_proj = nn.Linear(c.obs_dim, c.n_embd)
         self.gpt = GPT(c.n_layer, c.n_head, c.n_embd, c.obs_horizon + int(c.goal_conditioned), c.dropout)
         G, C, P = c.vq_groups, c.vq_codes, c.pred_horizon * c.action_dim
-        self.code_head = mlp(c.n_embd, 256, 1, G * C)
+        self.sequential = bool(c.sequential_codes) and G > 1
+        self.code_head = mlp(c.n_embd, 256, 1, C if self.sequential else G * C)
+        if self.sequential:                                               # p(c_2..c_G | y, c_1)
+            self.next_code_head = mlp(c.n_embd + C, 256, 1, (G - 1) * C)
         self.offset_head = mlp(c.n_embd, 256, 1, G * C * P)
 
     # -- phases
@@ -115,24 +121,33 @@ class VQBeTPolicy(Policy):
     def _vqvae_loss(self, batch):
         return self.vqvae.loss(batch["action"].flatten(0, 1))              # every chunk of the window
 
-    def _heads(self, obs, goal):                                          # -> logits (B, h, G, C), offsets (B, h, G, C, p, da)
+    def _trunk(self, obs, goal):                                          # -> GPT outputs (B, h, E)
         c = self.config
         x = self.obs_proj(obs)                                            # (B, h, E)
         if c.goal_conditioned:
             x = torch.cat([self.obs_proj(goal)[:, None], x], 1)
-        y = self.gpt(x)[:, -obs.shape[1]:]                                # outputs at the observation positions
-        B, h = obs.shape[:2]
-        logits = self.code_head(y).view(B, h, c.vq_groups, c.vq_codes)
-        offsets = self.offset_head(y).view(B, h, c.vq_groups, c.vq_codes, c.pred_horizon, c.action_dim)
-        return logits, offsets
+        return self.gpt(x)[:, -obs.shape[1]:]                             # outputs at the observation positions
+
+    def _logits(self, y, primary=None):                                   # y (..., E), primary (...) -> (..., G, C)
+        c = self.config
+        if not self.sequential:
+            return self.code_head(y).unflatten(-1, (c.vq_groups, c.vq_codes))
+        l1 = self.code_head(y)                                            # (..., C)
+        told = torch.cat([y, F.one_hot(primary, c.vq_codes).to(y.dtype)], -1)
+        rest = self.next_code_head(told).unflatten(-1, (c.vq_groups - 1, c.vq_codes))
+        return torch.cat([l1.unsqueeze(-2), rest], -2)
+
+    def _offsets(self, y):                                                # (..., E) -> (..., G, C, p, da)
+        c = self.config
+        return self.offset_head(y).unflatten(-1, (c.vq_groups, c.vq_codes, c.pred_horizon, c.action_dim))
 
     def compute_loss(self, batch):
         c = self.config
         self.vqvae.eval()
         a = batch["action"]                                               # (B, h, p, da)
         codes = self.vqvae.codes(a.flatten(0, 1))                         # (B*h, G) true codes
-        logits, offsets = self._heads(batch["obs"], batch["goal"])
-        logits, offsets = logits.flatten(0, 1), offsets.flatten(0, 1)     # (B*h, G, C), (B*h, G, C, p, da)
+        y = self._trunk(batch["obs"], batch["goal"]).flatten(0, 1)        # (B*h, E)
+        logits, offsets = self._logits(y, codes[:, 0]), self._offsets(y)  # (B*h, G, C), (B*h, G, C, p, da)
         l1 = focal_loss(logits[:, 0], codes[:, 0], c.focal_gamma)
         l2 = focal_loss(logits[:, 1], codes[:, 1], c.focal_gamma) if c.vq_groups > 1 else logits.new_zeros(())
         with torch.no_grad():
@@ -143,12 +158,21 @@ class VQBeTPolicy(Policy):
                       "offset_l1": float(off_loss.detach())}
 
     def predict_chunk(self, obs, goal):
-        c = self.config
-        logits, offsets = self._heads(obs, goal)
-        logits, offsets = logits[:, -1], offsets[:, -1]                   # (B, G, C), (B, G, C, p, da)
-        if c.temperature > 0:
-            probs = torch.softmax(logits / c.temperature, -1)
-            codes = torch.multinomial(probs.flatten(0, 1), 1).view(len(obs), c.vq_groups)
-        else:
-            codes = logits.argmax(-1)
-        return self.vqvae.decode(codes) + offsets_at(offsets, codes)
+        y = self._trunk(obs, goal)[:, -1]                                 # (B, E) the last position
+        codes = self.choose_codes(y, self.config.temperature)             # (B, G)
+        return self.vqvae.decode(codes) + offsets_at(self._offsets(y), codes)
+
+    def choose_codes(self, y, temperature: float, generator=None):       # (B, E) -> codes (B, G)
+        """Sample each layer's code at ``temperature`` (argmax at 0); with ``sequential_codes``, c_1 first and the
+        later layers told it."""
+        if not self.sequential:
+            return _choose(self._logits(y), temperature, generator)
+        c1 = _choose(self.code_head(y)[:, None], temperature, generator)  # (B, 1)
+        return torch.cat([c1, _choose(self._logits(y, c1[:, 0])[:, 1:], temperature, generator)], 1)
+
+
+def _choose(logits, temperature: float, generator=None):                 # (B, G, C) -> codes (B, G)
+    if temperature > 0:
+        probs = torch.softmax(logits / temperature, -1)
+        return torch.multinomial(probs.flatten(0, 1), 1, generator=generator).view(*logits.shape[:2])
+    return logits.argmax(-1)
