@@ -247,6 +247,12 @@ def test_vqbet_cpu_defaults_per_env_are_the_calibrated_rows():
     assert (paper.batch_size, paper.lr, paper.weight_decay, paper.obs_horizon, paper.pred_horizon) == (64, 1e-4, 0.0, 3, 1)
     assert (paper.n_layer, paper.n_embd, paper.temperature, paper.steps) == (6, 120, 1.0, None)
     assert POLICY_PRESET["blockpush"] == "blockpush" and PAPER_POLICY_PRESET["blockpush"] == "blockpush-paper"
+    kit = make_policy_config("vqbet", "kitchen")                            # docs/results/kitchen-vqbet-cpu
+    assert (kit.steps, kit.n_layer, kit.n_embd, kit.batch_size, kit.lr, kit.temperature) == (6000, 3, 96, 128, 5e-4, 0.1)
+    assert (kit.obs_horizon, kit.pred_horizon, kit.action_horizon, kit.input_noise) == (10, 1, 1, 0.05)
+    kp = make_policy_config("vqbet", "kitchen-paper")                        # Table 11's kitchen row
+    assert (kp.batch_size, kp.lr, kp.obs_horizon, kp.n_layer, kp.temperature) == (2048, 5.5e-5, 10, 6, 1.0)
+    assert PAPER_POLICY_PRESET["kitchen"] == "kitchen-paper"
 
 
 def test_vqbet_sequential_codes_tell_the_later_layers_the_primary_code():

@@ -49,7 +49,7 @@ PRETRAIN_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "kitchen": "kitch
 # policy hyperparameter rows (each policy's PRESETS): "pusht" is the CPU budget a new user gets by default,
 # "pusht-paper" the paper's Tables 11-13 (what --scale paper runs)
 POLICY_PRESET = {"pusht": "pusht", "blockpush": "blockpush", "kitchen": None, "libero_goal": None, **{w: None for w in TOY_WORLDS}}
-PAPER_POLICY_PRESET = dict(POLICY_PRESET, pusht="pusht-paper", blockpush="blockpush-paper", kitchen="kitchen",
+PAPER_POLICY_PRESET = dict(POLICY_PRESET, pusht="pusht-paper", blockpush="blockpush-paper", kitchen="kitchen-paper",
                            libero_goal="libero")  # Table 11 rows
 ACTION_DIM = {"pusht": 2, "blockpush": 2, "kitchen": 9, "libero_goal": 7, **{w: 2 for w in TOY_WORLDS}}
 # proprioception: the first state dims (agent / effector x, y; the Franka's 7 joints and 2 fingers; LIBERO: the

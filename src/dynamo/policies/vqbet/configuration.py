@@ -52,7 +52,7 @@ class VQBeTConfig(PolicyConfig):
 
 # Table 11 (window, prediction window, lr, weight decay, batch; epochs are set on the command line)
 PRESETS = {
-    "kitchen": dict(batch_size=2048, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4),
+    "kitchen-paper": dict(batch_size=2048, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4),
     "blockpush-paper": dict(batch_size=64, obs_horizon=3, pred_horizon=1, action_horizon=1, lr=1e-4, weight_decay=0.0),
     "pusht-paper": dict(batch_size=512, obs_horizon=5, pred_horizon=5, action_horizon=5, lr=5.5e-5, weight_decay=2e-4),
     "libero": dict(batch_size=64, obs_horizon=10, pred_horizon=1, action_horizon=1, lr=5.5e-5, weight_decay=2e-4,
@@ -74,3 +74,11 @@ PRESETS["pusht"] = dict(PRESETS["pusht-state"], steps=24000)
 # 100 demos 0.10 (argmax) -- the data, not the head, limits it there. The paper's row is "blockpush-paper".
 PRESETS["blockpush"] = dict(PRESETS["pusht-state"], obs_horizon=3, pred_horizon=1, action_horizon=1, steps=24000,
                             temperature=0.0)
+# Franka Kitchen: the CPU GPT with Table 11's windows (10 observations, one action a step), 6k prior steps, codes at
+# temperature 0.1. 100 demos with perturbed execution (collect --set action_noise=0.1), state, 50 rollouts: argmax
+# codes stand still where the expert hands one move over to the next (the code head split between "hold" and "go",
+# the arm commanded its gravity feed-forward alone) -- 1.46 tasks at eval seed 0; temperature 0.1 2.20 (0.05: 1.86,
+# 0.2: 2.18, 0.3: 1.74, 1: 0.56), chosen there; 2.20 / 2.14 / 1.80 over eval seeds 0-2 (2.05 +- 0.22; argmax
+# 1.54 +- 0.09; 13 min of training). The paper's row is "kitchen-paper".
+PRESETS["kitchen"] = dict(PRESETS["pusht-state"], obs_horizon=10, pred_horizon=1, action_horizon=1, steps=6000,
+                          temperature=0.1)
