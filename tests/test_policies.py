@@ -241,7 +241,7 @@ def test_vqbet_cpu_defaults_per_env_are_the_calibrated_rows():
     assert (pusht.steps, pusht.n_layer, pusht.n_embd, pusht.temperature) == (24000, 3, 96, 1.0)
     assert (pusht.obs_horizon, pusht.pred_horizon, pusht.action_horizon) == (5, 5, 5)
     bp = make_policy_config("vqbet", "blockpush")
-    assert (bp.steps, bp.n_layer, bp.n_embd, bp.batch_size, bp.lr, bp.temperature) == (24000, 3, 96, 128, 5e-4, 0.0)
+    assert (bp.steps, bp.n_layer, bp.n_embd, bp.batch_size, bp.lr, bp.temperature) == (24000, 3, 96, 128, 5e-4, 0.1)
     assert (bp.obs_horizon, bp.pred_horizon, bp.action_horizon) == (3, 1, 1)
     paper = make_policy_config("vqbet", "blockpush-paper")                   # Table 11's Block Pushing row
     assert (paper.batch_size, paper.lr, paper.weight_decay, paper.obs_horizon, paper.pred_horizon) == (64, 1e-4, 0.0, 3, 1)

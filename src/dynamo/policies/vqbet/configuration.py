@@ -72,8 +72,9 @@ PRESETS["pusht"] = dict(PRESETS["pusht-state"], steps=24000)
 # codes. 1,000 oracle demos, state, 50 rollouts: 0.96 / 0.82 / 1.08 blocks in target over eval seeds 0-2
 # (0.95 +- 0.13; 29 min of training); sampled codes (temperature 1) 0.50 at 12k steps against argmax's 0.90; from
 # 100 demos 0.10 (argmax) -- the data, not the head, limits it there. The paper's row is "blockpush-paper".
+# Codes at temperature 0.1 (chosen on the kitchen's state row, below): 1.08 / 1.00 / 1.00 (1.03 +- 0.05).
 PRESETS["blockpush"] = dict(PRESETS["pusht-state"], obs_horizon=3, pred_horizon=1, action_horizon=1, steps=24000,
-                            temperature=0.0)
+                            temperature=0.1)
 # Franka Kitchen: the CPU GPT with Table 11's windows (10 observations, one action a step), 6k prior steps, codes at
 # temperature 0.1. 100 demos with perturbed execution (collect --set action_noise=0.1), state, 50 rollouts: argmax
 # codes stand still where the expert hands one move over to the next (the code head split between "hold" and "go",
