@@ -36,6 +36,16 @@ for s in 1 2; do   # two more evaluation seeds of the best row (argmax codes)
       --seed $s --workers 2 --set temperature=0 --out "$OUT/eval_vqbet_state_b_t0_s$s.json" --no-progress
 done
 B=(--policy vqbet --preset pusht-state --set obs_horizon=10 --set pred_horizon=1 --set action_horizon=1 --steps 6000)
+rowb() {  # NAME DATA: row b on that store, argmax codes over eval seeds 0-2, sampled at seed 0, the error split
+  [ -f "$OUT/$1/policy.json" ] || dynamo train-policy --data "$2" --encoder state --env kitchen "${B[@]}" \
+      --out "$OUT/$1" --no-progress
+  for s in 0 1 2; do
+    [ -f "$OUT/eval_$1_t0_s$s.json" ] || dynamo eval --policy "$OUT/$1" --env kitchen --episodes "$EPS" --seed $s \
+        --workers 1 --set temperature=0 --out "$OUT/eval_$1_t0_s$s.json" --no-progress
+  done
+  evalt "$1" 1
+  python benchmarks/vqbet_errors.py "$OUT/$1" "$2"
+}
 run vqbet_state_c64 "${B[@]}" --set vq_codes=64 --set vqvae_steps=1000    # 64 codes a layer: the tokeniser 6x finer
 evalt vqbet_state_c64 0
 run vqbet_state_b_n0 "${B[@]}" --set input_noise=0                        # no input noise: the seed's arm offset is legible
@@ -48,39 +58,18 @@ for p in vqbet_state_b vqbet_state_c64 vqbet_state_b_n0 vqbet_state_b12k; do pyt
 # prior steps, argmax codes over 3 evaluation seeds and sampled codes at seed 0
 [ -d "$OUT/data566s" ] || dynamo collect kitchen --episodes 566 --image-size 64 --seed 0 --state-only --workers 1 \
     --out "$OUT/data566s"
-[ -f "$OUT/vqbet_state_b566/policy.json" ] || dynamo train-policy --data "$OUT/data566s" --encoder state --env kitchen \
-    "${B[@]}" --out "$OUT/vqbet_state_b566" --no-progress
-for s in 0 1 2; do
-  [ -f "$OUT/eval_vqbet_state_b566_t0_s$s.json" ] || dynamo eval --policy "$OUT/vqbet_state_b566" --env kitchen \
-      --episodes "$EPS" --seed $s --workers 1 --set temperature=0 --out "$OUT/eval_vqbet_state_b566_t0_s$s.json" --no-progress
-done
-evalt vqbet_state_b566 1
-python benchmarks/vqbet_errors.py "$OUT/vqbet_state_b566" "$OUT/data566s"
+rowb vqbet_state_b566 "$OUT/data566s"
 
 # --- the order distribution (2026-12-21): row b on 100 state-only demos planned from 8 task orders (collect --set
 # orders=8: order_pool(8), about 12 demos an order) instead of one of 840 per demo; the same budget and evaluation
 [ -d "$OUT/data100s_o8" ] || dynamo collect kitchen --episodes 100 --image-size 64 --seed 0 --state-only --set orders=8 \
     --workers 1 --out "$OUT/data100s_o8"
-[ -f "$OUT/vqbet_state_b_o8/policy.json" ] || dynamo train-policy --data "$OUT/data100s_o8" --encoder state --env kitchen \
-    "${B[@]}" --out "$OUT/vqbet_state_b_o8" --no-progress
-for s in 0 1 2; do
-  [ -f "$OUT/eval_vqbet_state_b_o8_t0_s$s.json" ] || dynamo eval --policy "$OUT/vqbet_state_b_o8" --env kitchen \
-      --episodes "$EPS" --seed $s --workers 1 --set temperature=0 --out "$OUT/eval_vqbet_state_b_o8_t0_s$s.json" --no-progress
-done
-evalt vqbet_state_b_o8 1
-python benchmarks/vqbet_errors.py "$OUT/vqbet_state_b_o8" "$OUT/data100s_o8"
+rowb vqbet_state_b_o8 "$OUT/data100s_o8"
 
 # --- demos with recoveries (2026-12-21): row b on 100 state-only demos whose execution is perturbed (collect --set
 # action_noise=0.1: the expert's command plus N(0, 0.1^2) executed, the command recorded), the same seeds and budget
 [ -d "$OUT/data100s_n01" ] || dynamo collect kitchen --episodes 100 --image-size 64 --seed 0 --state-only \
     --set action_noise=0.1 --workers 1 --out "$OUT/data100s_n01"
-[ -f "$OUT/vqbet_state_b_n01/policy.json" ] || dynamo train-policy --data "$OUT/data100s_n01" --encoder state \
-    --env kitchen "${B[@]}" --out "$OUT/vqbet_state_b_n01" --no-progress
-for s in 0 1 2; do
-  [ -f "$OUT/eval_vqbet_state_b_n01_t0_s$s.json" ] || dynamo eval --policy "$OUT/vqbet_state_b_n01" --env kitchen \
-      --episodes "$EPS" --seed $s --workers 1 --set temperature=0 --out "$OUT/eval_vqbet_state_b_n01_t0_s$s.json" --no-progress
-done
-evalt vqbet_state_b_n01 1
-python benchmarks/vqbet_errors.py "$OUT/vqbet_state_b_n01" "$OUT/data100s_n01"
+rowb vqbet_state_b_n01 "$OUT/data100s_n01"
 python benchmarks/rollout_drift.py "$OUT/vqbet_state_b_n01" "$OUT/data100s_n01" --episodes 10 --set temperature=0 \
     --ignore 26-29 --every 20
