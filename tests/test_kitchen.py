@@ -276,6 +276,37 @@ def test_action_noise_perturbs_execution_not_the_recorded_action():
         kt.make_env(image_size=16, render=False, action_noise=2.0)
 
 
+def test_handover_removes_the_experts_still_steps_and_keeps_it_succeeding(tmp_path, capsys):
+    """handover (collect --set handover=H): the expert's moves hand over to the next before they converge and its
+    grasps close while the hand still moves, so its demos stand still (every arm joint moving < 0.005 rad in a
+    step) less, and never as long, as the default's (handover 1); it still completes its 4 tasks; the store
+    records it; out of range is one line."""
+    from dynamo.cli import main
+    from dynamo.data.store import EpisodeStore
+
+    def demo(h, seed):
+        env = kt.make_env(image_size=8, render=False, handover=h)
+        ep = kt.expert_episode(seed, 8, env=env)
+        env.close()
+        still = np.abs(np.diff(ep["state"][:, :7], axis=0)).max(1) < 0.005
+        runs = np.diff(np.flatnonzero(np.diff(np.r_[0, still.astype(int), 0])))[::2]   # lengths of the still runs
+        return ep, still.mean(), int(runs.max(initial=0))
+
+    for seed in (0, 1):
+        base, still1, run1 = demo(1.0, seed)
+        ho, still3, run3 = demo(3.0, seed)
+        assert base["success"] and ho["success"], seed
+        assert still3 < 0.7 * still1 and run3 < run1, (seed, still1, still3, run1, run3)
+    out = tmp_path / "ho"
+    args = ["collect", "kitchen", "--episodes", "1", "--image-size", "16", "--state-only", "--no-progress"]
+    assert main([*args, "--set", "handover=3", "--out", str(out)]) == 0
+    assert EpisodeStore(out).attrs["env_options"] == {"handover": 3.0}
+    capsys.readouterr()
+    assert main([*args, "--set", "handover=0.5", "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1 and "handover=0.5" in err, err
+
+
 def test_resuming_a_partial_collected_without_tasks_says_so(tmp_path, monkeypatch):
     """A kitchen partial of an older dynamo (episodes without tasks): resuming it is one line that says what it is."""
     from dynamo.envs import collect as C

@@ -53,7 +53,9 @@ Collection settings (``dynamo collect kitchen --set KEY=VALUE``, ``COLLECT_OPTIO
 demo from the fixed pool of k orders of :func:`order_pool` instead of one of all 840; ``action_noise=s`` executes
 the expert's action plus seeded Gaussian noise of std s (the env adds it in ``step``) while the store records the
 clean command, so that the closed-loop expert's demos show recoveries from small perturbations (DART, Laskey et
-al. 2017). Both are kept in the store's attrs ``env_options``.
+al. 2017); ``handover=h`` (> 1) makes the expert's moves hand over to the next at h x their tolerance, and its
+grasps close while the hand still converges onto the handle, so no demo stands still where one move ends and the
+next begins (``ExpertConfig.handover``). All are kept in the store's attrs ``env_options``.
 
 Measured on 2 CPU cores (benchmarks/kitchen_env.py, docs/results/kitchen): ~410 env steps/s without
 rendering, ~80 with one 64-128 px view, ~62 at 224 px; the scripted expert completes its 4 planned tasks on
@@ -441,17 +443,25 @@ class KitchenEnv(gym.Env):
 STATE_ONLY = True   # dynamo collect --state-only: the expert reads the state; make_env(render=False) never renders
 # dynamo collect kitchen --set KEY=VALUE: make_env options that change which demonstrations are collected
 COLLECT_OPTIONS = {"orders": int,                 # plan each demo from order_pool(orders) instead of all 840 orders
-                   "action_noise": float}          # execute the expert's action + N(0, s^2), record the clean one
-COLLECT_RULES = {"orders": f"[1, {N_ORDERS}]", "action_noise": "[0, 1]"}
+                   "action_noise": float,          # execute the expert's action + N(0, s^2), record the clean one
+                   "handover": float}              # the expert's moves hand over at handover x their tolerance
+COLLECT_RULES = {"orders": f"[1, {N_ORDERS}]", "action_noise": "[0, 1]", "handover": "[1, 5]"}
 
 
-def make_env(image_size: int = 96, seed: int | None = None, **kw) -> KitchenEnv:
-    return KitchenEnv(image_size=image_size, seed=seed, **kw)
+def make_env(image_size: int = 96, seed: int | None = None, handover: float = 1.0, **kw) -> KitchenEnv:
+    """The env; ``handover`` is not the env's but its expert's (``ExpertConfig.handover``, a collect setting):
+    kept on the env as ``expert_handover``, which :func:`make_expert` reads."""
+    env = KitchenEnv(image_size=image_size, seed=seed, **kw)
+    env.expert_handover = float(handover)
+    return env
 
 
 def make_expert(env: KitchenEnv, **kw):
+    from dynamo.envs.experts.kitchen_control import ExpertConfig
     from dynamo.envs.experts.kitchen_expert import KitchenExpert
 
+    if "cfg" not in kw and getattr(env, "expert_handover", 1.0) != 1.0:
+        kw["cfg"] = ExpertConfig(handover=env.expert_handover)
     return KitchenExpert(env, **kw)
 
 

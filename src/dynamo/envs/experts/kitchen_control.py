@@ -73,6 +73,9 @@ class ExpertConfig:
     door_rate: float = 0.07       # rad per step, opening a door
     door_lead: float = 0.14       # rad, how far the hand may run ahead of the door
     slip: float = 0.012           # m, handle slid toward the fingertips: re-grasp
+    handover: float = 1.0         # > 1: each move hands over to the next at handover x its tolerance (the joint-space
+                                  # move, the approach, the final reach to a handle or knob), and a grasp closes the
+                                  # fingers while the hand still converges onto the handle, instead of stopping there
 
 
 class ArmController:
@@ -133,7 +136,7 @@ class ArmController:
         """Joint-space move to the arm configuration q (7,)."""
         self.stage = "joints"
         for _ in range(max_steps):
-            if np.max(np.abs(self.d.qpos[:7] - q)) < self.cfg.joint_tol:
+            if np.max(np.abs(self.d.qpos[:7] - q)) < self.cfg.joint_tol * self.cfg.handover:
                 return
             yield ("joints", q, grip)
 
@@ -164,3 +167,14 @@ class ArmController:
     def gripper(self, grip, steps=4):
         p, R = self.pos().copy(), self.rot().copy()
         yield from self.hold(p, R, grip, steps)
+
+    def reach(self, p, R, grip, speed=None, tol=None, max_steps=15):
+        """The final reach to a handle or knob before a grasp: ``goto`` at ``handover`` x its tolerance."""
+        yield from self.goto(p, R, grip, speed, tol=(tol or self.cfg.tol) * self.cfg.handover, max_steps=max_steps)
+
+    def grasp(self, p, R, steps):
+        """Close the fingers on a handle at ``p``: in place (``handover`` 1), or still converging onto ``p``."""
+        if self.cfg.handover > 1.0:
+            yield from self.hold(p, R, CLOSE, steps)
+        else:
+            yield from self.gripper(CLOSE, steps)

@@ -121,6 +121,8 @@ class KitchenExpert(ArmController):
             yield from self.joint_move(self.q_pre[task], grip)
         if self.recording is None:
             self.q_null = self.q_pre[task]
+        if self.recording is None:                           # the recorded pose itself stays exact
+            tol, rtol = tol * self.cfg.handover, rtol * self.cfg.handover
         yield from self.goto(p, R, grip, tol=tol, rtol=rtol, max_steps=40 if self.recording is None else 120,
                              stall=self.recording is None)
         self.q_null = None
@@ -184,8 +186,8 @@ class KitchenExpert(ArmController):
         R0 = hand_frame((0, 1, 0), (1, 0, 0))
         k = self.site(site) + np.array([0.0, -0.03, 0.0])   # pads over the bar, tips off the base plate
         yield from self.approach(task, k + np.array([0, -c.pre, 0]), R0, OPEN)
-        yield from self.goto(k, R0, OPEN, c.slow, max_steps=15)
-        yield from self.gripper(CLOSE, c.close_steps)
+        yield from self.reach(k, R0, OPEN, c.slow)
+        yield from self.grasp(k, R0, c.close_steps)
         th = 0.0
         goal = float(self.env.task_goals[task][0])              # the knob's goal angle (D4RL)
         for _ in range(30):                                   # stop at the goal angle (the wrist lags ~0.05 rad)
@@ -201,7 +203,7 @@ class KitchenExpert(ArmController):
         tip = self.site("light_site")
         start = tip + np.array([0.06, 0.0, 0.0])
         yield from self.approach("light switch", start + np.array([0, -c.pre, 0]), R0, CLOSE)
-        yield from self.goto(start, R0, CLOSE, c.slow, max_steps=15)
+        yield from self.reach(start, R0, CLOSE, c.slow)
         end = tip + np.array([-0.07, 0.0, 0.0])
         for _ in range(30):
             if self.dist("light switch") < 0.05:
@@ -220,8 +222,8 @@ class KitchenExpert(ArmController):
         h = self.site("slide_site")
         yield from self.approach("slide cabinet", h - c.pre * R0[:, 2], R0, OPEN)
         for _ in range(3):                                    # grasp; again if the fingers closed on nothing
-            yield from self.goto(h, R0, OPEN, c.slow, max_steps=25)
-            yield from self.gripper(CLOSE, c.close_steps)
+            yield from self.reach(h, R0, OPEN, c.slow, max_steps=25)
+            yield from self.grasp(h, R0, c.close_steps)
             if self.fingers() > 0.02:
                 break
             yield from self.gripper(OPEN, c.open_steps)
@@ -249,8 +251,8 @@ class KitchenExpert(ArmController):
         yield from self.approach(task, h - c.pre * a0, R0, OPEN)
         for _ in range(6):                                     # grasp, pull, re-grasp after a slip
             h = self.site(site)
-            yield from self.goto(h, R0, OPEN, c.slow, tol=0.008, max_steps=15)
-            yield from self.gripper(CLOSE, c.close_steps)
+            yield from self.reach(h, R0, OPEN, c.slow, tol=0.008)
+            yield from self.grasp(h, R0, c.close_steps)
             th = self.qpos(joint) - th0
             for _ in range(60):
                 if self.dist(task) < c.margin:
@@ -273,8 +275,8 @@ class KitchenExpert(ArmController):
         R0 = hand_frame(a, (0.0, np.cos(tilt), np.sin(tilt)))
         h = self.site("kettle_site")
         yield from self.approach("kettle", h - c.pre * a, R0, OPEN, tol=0.005, rtol=0.03)
-        yield from self.goto(h, R0, OPEN, c.slow, tol=0.008, max_steps=15)
-        yield from self.gripper(CLOSE, c.close_steps + 1)
+        yield from self.reach(h, R0, OPEN, c.slow, tol=0.008)
+        yield from self.grasp(h, R0, c.close_steps + 1)
         off = h - self.d.xpos[self._body["kettle"]]
         yield from self.goto(h + np.array([0, 0, 0.05]), R0, CLOSE, c.slow, tol=0.02, max_steps=10)
         goal = np.array([-0.23, 0.75, 1.62]) + off
