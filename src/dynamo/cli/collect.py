@@ -24,7 +24,8 @@ def add_parser(sub):
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="an env's collect setting: kitchen --set orders=8 (plan the demos from 8 task orders "
                         "instead of all 840), --set action_noise=0.1 (execute the expert's action plus noise, "
-                        "record the clean one)")
+                        "record the clean one), --set handover=3 (the expert's moves hand over at 3 x their "
+                        "tolerance)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     p.set_defaults(func=run)
