@@ -119,9 +119,8 @@ class KitchenExpert(ArmController):
         phase starts from the same configuration, whatever was done before), then Cartesian."""
         if self.recording is None and not self.cartesian_approach:
             yield from self.joint_move(self.q_pre[task], grip)
-        if self.recording is None:
-            self.q_null = self.q_pre[task]
         if self.recording is None:                           # the recorded pose itself stays exact
+            self.q_null = self.q_pre[task]
             tol, rtol = tol * self.cfg.handover, rtol * self.cfg.handover
         yield from self.goto(p, R, grip, tol=tol, rtol=rtol, max_steps=40 if self.recording is None else 120,
                              stall=self.recording is None)
