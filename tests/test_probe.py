@@ -7,7 +7,7 @@ import pytest
 
 from dynamo import DynamoError
 from dynamo.cli import main
-from dynamo.eval.probes import probe_embeddings, r2_score, ridge_fit, ridge_predict
+from dynamo.eval.probes import format_probe, heldout_spread, probe_embeddings, r2_score, ridge_fit, ridge_predict
 
 
 def test_ridge_and_r2_by_hand():
@@ -55,3 +55,22 @@ def test_probe_errors_and_cli_json(toy_store, tmp_path, capsys):
         assert key in out
     assert len(out["linear_r2"]) == 8 and out["state_names"][2] == "block_x"
     assert main(["probe", "--encoder", str(tmp_path / "nope"), "--data", str(toy_store.path)]) == 2
+
+
+def test_a_dimension_that_barely_moves_in_the_held_out_episodes_is_flagged():
+    """A knob at rest in every held-out frame: its R^2 divides by almost nothing, so the table says so."""
+    Ytr = np.array([[0.0, 0.0], [2.0, 1.0], [0.0, 2.0], [2.0, 3.0]])     # training means 1.0, 1.5; stds 1.0, ~1.118
+    Yte = np.array([[1.0, 0.0], [1.02, 3.0], [0.98, 1.5]])             # col 0 sits at the training mean
+    sp = heldout_spread(Ytr, Yte)
+    np.testing.assert_allclose(sp, [np.sqrt(0.0008 / 3) / 1.0, np.sqrt(4.5 / 3) / np.sqrt(1.25)], rtol=1e-9)
+    r = {"linear_r2": [-3.0, 0.8], "linear_r2_mean": -1.1, "knn_error": [0.1, 0.2], "knn_error_random": [0.2, 0.4],
+         "heldout_spread": sp.tolist(), "n_train_frames": 4, "n_test_frames": 3, "state_names": ["knob", "arm"]}
+    knob, arm = format_probe(r).splitlines()[1:3]
+    assert "not meaningful" in knob and "not meaningful" not in arm
+
+
+def test_probe_reports_the_held_out_spread(toy_store):
+    state = toy_store.array("state")
+    r = probe_embeddings(state.astype(np.float32), toy_store, k=5)
+    assert len(r["heldout_spread"]) == state.shape[1] and min(r["heldout_spread"]) > 0
+    assert r["low_spread_dims"] == [i for i, s in enumerate(r["heldout_spread"]) if s < 0.1]

@@ -50,6 +50,17 @@ def r2_score(y: np.ndarray, yhat: np.ndarray, y_ref_mean: np.ndarray | None = No
     return 1.0 - sse / np.maximum(sst, 1e-12)
 
 
+def heldout_spread(Ytr: np.ndarray, Yte: np.ndarray) -> np.ndarray:
+    """Per column, the held-out targets' RMS distance from the training mean over the training std. The R^2 above
+    divides by that spread: where it is small (a knob that barely turns in the held-out episodes), the R^2 is the
+    probe's error over almost nothing and reads as a large negative number whatever the embedding holds."""
+    rms = np.sqrt(((Yte - Ytr.mean(0)) ** 2).mean(0))
+    return rms / np.maximum(Ytr.std(0), 1e-12)
+
+
+LOW_SPREAD = 0.1  # below this held-out spread (of the training std) a dimension's R^2 is flagged, not trusted
+
+
 def linear_probe(Xtr, Ytr, Xte, Yte, ep_tr=None, alphas=(1e-2, 1e-1, 1, 10, 100, 1000)) -> np.ndarray:
     mu, sd = Xtr.mean(0), Xtr.std(0) + 1e-6
     Xtr, Xte = (Xtr - mu) / sd, (Xte - mu) / sd
@@ -105,6 +116,7 @@ def probe_embeddings(emb: np.ndarray, store: EpisodeStore, k: int = 20, val_frac
         act_te = store.array("action")[mte] if store.has_action else None
 
     r2 = linear_probe(Xtr, Ytr, Xte, Yte, ep_tr=ep_id[mtr])
+    spread = heldout_spread(Ytr, Yte)
     nn = knn_indices(Xte_k, Xtr, k)                                          # (n_test, k)
     knn_err = np.abs(Ytr[nn] - Yte_k[:, None]).mean(axis=(0, 1))
     rand = rng.integers(0, len(Xtr), size=nn.shape)
@@ -112,6 +124,8 @@ def probe_embeddings(emb: np.ndarray, store: EpisodeStore, k: int = 20, val_frac
     out = {
         "linear_r2": r2.tolist(),
         "linear_r2_mean": float(r2.mean()),
+        "heldout_spread": spread.tolist(),
+        "low_spread_dims": np.flatnonzero(spread < LOW_SPREAD).tolist(),
         "knn_k": k,
         "knn_error": knn_err.tolist(),
         "knn_error_random": rand_err.tolist(),
@@ -224,8 +238,10 @@ def format_probe(r: dict) -> str:
     names = r.get("state_names") or [f"s{i}" for i in range(len(r["linear_r2"]))]
     w = max(10, max(len(n) for n in names) + 1)
     lines = [f"{'state':<{w}} {'R^2':>7} {'kNN err':>9} {'random':>9} {'ratio':>7}"]
-    for n, a, b, c in zip(names, r["linear_r2"], r["knn_error"], r["knn_error_random"]):
-        lines.append(f"{n:<{w}} {a:7.3f} {b:9.4f} {c:9.4f} {b / max(c, 1e-12):7.3f}")
+    spread = r.get("heldout_spread") or [None] * len(names)
+    for n, a, b, c, sp in zip(names, r["linear_r2"], r["knn_error"], r["knn_error_random"], spread):
+        flag = f"  held-out spread {sp:.2f} of training's: R^2 not meaningful" if sp is not None and sp < LOW_SPREAD else ""
+        lines.append(f"{n:<{w}} {a:7.3f} {b:9.4f} {c:9.4f} {b / max(c, 1e-12):7.3f}{flag}")
     lines.append(f"{'mean':<{w}} {r['linear_r2_mean']:7.3f}")
     if "nn_action_mse" in r:
         lines.append(f"1-NN action MSE {r['nn_action_mse']:.5f} (predicting the mean action: {r['mean_action_mse']:.5f})")
