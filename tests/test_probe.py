@@ -67,10 +67,18 @@ def test_a_dimension_that_barely_moves_in_the_held_out_episodes_is_flagged():
          "heldout_spread": sp.tolist(), "n_train_frames": 4, "n_test_frames": 3, "state_names": ["knob", "arm"]}
     knob, arm = format_probe(r).splitlines()[1:3]
     assert "not meaningful" in knob and "not meaningful" not in arm
+    assert f"RMS error {2.0 * sp[0]:.2f}" in knob                      # sqrt(1 - (-3)) x the spread
 
 
 def test_probe_reports_the_held_out_spread(toy_store):
     state = toy_store.array("state")
     r = probe_embeddings(state.astype(np.float32), toy_store, k=5)
     assert len(r["heldout_spread"]) == state.shape[1] and min(r["heldout_spread"]) > 0
-    assert r["low_spread_dims"] == [i for i, s in enumerate(r["heldout_spread"]) if s < 0.1]
+    assert r["low_spread_dims"] == [i for i, s in enumerate(r["heldout_spread"]) if s < 0.3]
+    # the RMS error in training stds, by hand from the held-out frames
+    tr, te = np.setdiff1d(np.arange(toy_store.n_episodes), r["test_episodes"]), np.array(r["test_episodes"])
+    y_te = np.concatenate([state[sum(toy_store.episode_lengths[:e]):sum(toy_store.episode_lengths[:e + 1])] for e in te])
+    y_tr = np.concatenate([state[sum(toy_store.episode_lengths[:e]):sum(toy_store.episode_lengths[:e + 1])] for e in tr])
+    sp = np.sqrt(((y_te - y_tr.mean(0)) ** 2).mean(0)) / y_tr.std(0)
+    np.testing.assert_allclose(r["heldout_spread"], sp, rtol=1e-5)
+    assert max(r["linear_rmse_over_std"]) < 0.05                     # the state reads itself: no error

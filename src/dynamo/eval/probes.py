@@ -58,7 +58,9 @@ def heldout_spread(Ytr: np.ndarray, Yte: np.ndarray) -> np.ndarray:
     return rms / np.maximum(Ytr.std(0), 1e-12)
 
 
-LOW_SPREAD = 0.1  # below this held-out spread (of the training std) a dimension's R^2 is flagged, not trusted
+# Below this held-out spread (of the training std) a dimension's R^2 is flagged: there a probe whose error is 0.3 of
+# the training std (a good probe here: R^2 ~0.9 on a dimension that moves) already scores R^2 <= 0.
+LOW_SPREAD = 0.3
 
 
 def linear_probe(Xtr, Ytr, Xte, Yte, ep_tr=None, alphas=(1e-2, 1e-1, 1, 10, 100, 1000)) -> np.ndarray:
@@ -117,6 +119,7 @@ def probe_embeddings(emb: np.ndarray, store: EpisodeStore, k: int = 20, val_frac
 
     r2 = linear_probe(Xtr, Ytr, Xte, Yte, ep_tr=ep_id[mtr])
     spread = heldout_spread(Ytr, Yte)
+    nrmse = np.sqrt(np.maximum(1.0 - r2, 0.0)) * spread          # the probe's RMS error over the training std
     nn = knn_indices(Xte_k, Xtr, k)                                          # (n_test, k)
     knn_err = np.abs(Ytr[nn] - Yte_k[:, None]).mean(axis=(0, 1))
     rand = rng.integers(0, len(Xtr), size=nn.shape)
@@ -126,6 +129,7 @@ def probe_embeddings(emb: np.ndarray, store: EpisodeStore, k: int = 20, val_frac
         "linear_r2_mean": float(r2.mean()),
         "heldout_spread": spread.tolist(),
         "low_spread_dims": np.flatnonzero(spread < LOW_SPREAD).tolist(),
+        "linear_rmse_over_std": nrmse.tolist(),
         "knn_k": k,
         "knn_error": knn_err.tolist(),
         "knn_error_random": rand_err.tolist(),
@@ -240,7 +244,8 @@ def format_probe(r: dict) -> str:
     lines = [f"{'state':<{w}} {'R^2':>7} {'kNN err':>9} {'random':>9} {'ratio':>7}"]
     spread = r.get("heldout_spread") or [None] * len(names)
     for n, a, b, c, sp in zip(names, r["linear_r2"], r["knn_error"], r["knn_error_random"], spread):
-        flag = f"  held-out spread {sp:.2f} of training's: R^2 not meaningful" if sp is not None and sp < LOW_SPREAD else ""
+        flag = (f"  held-out spread {sp:.2f} of training's: R^2 not meaningful, RMS error {np.sqrt(max(1 - a, 0)) * sp:.2f}"
+                f" of the training std" if sp is not None and sp < LOW_SPREAD else "")
         lines.append(f"{n:<{w}} {a:7.3f} {b:9.4f} {c:9.4f} {b / max(c, 1e-12):7.3f}{flag}")
     lines.append(f"{'mean':<{w}} {r['linear_r2_mean']:7.3f}")
     if "nn_action_mse" in r:
