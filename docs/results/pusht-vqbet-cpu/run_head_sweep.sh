@@ -8,6 +8,7 @@ OUT=${OUT:-/work/exp/pusht}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 run() {  # NAME SETTINGS...
   local name=$1; shift
+  [ -z "${ONLY:-}" ] || [[ " $ONLY " == *" $name "* ]] || return 0   # ONLY="a b": just these
   [ -f "$OUT/sweep/$name/policy.json" ] || dynamo train-policy --data "$OUT/data64" --encoder random --policy vqbet \
       --steps 6000 "$@" --out "$OUT/sweep/$name" --no-progress
   [ -f "$OUT/sweep/offline_$name/report.json" ] || dynamo eval-offline --policy "$OUT/sweep/$name" --data "$OUT/data120" \
@@ -18,3 +19,4 @@ mkdir -p "$OUT/sweep"
 run base                                                    # the pusht head (input noise 0.05, no dropout)
 run noise05 --set input_noise=0.5                           # 10x the feature noise
 run drop03_wd01 --set dropout=0.3 --set weight_decay=0.1    # dropout and weight decay
+run noise10 --set input_noise=1.0                           # 20x: does the trend go on? (2026-12-21, second round)
