@@ -64,7 +64,7 @@ def test_a_dimension_that_barely_moves_in_the_held_out_episodes_is_flagged():
     sp = heldout_spread(Ytr, Yte)
     np.testing.assert_allclose(sp, [np.sqrt(0.0008 / 3) / 1.0, np.sqrt(4.5 / 3) / np.sqrt(1.25)], rtol=1e-9)
     r = {"linear_r2": [-3.0, 0.8], "linear_r2_mean": -1.1, "knn_error": [0.1, 0.2], "knn_error_random": [0.2, 0.4],
-         "heldout_spread": sp.tolist(), "n_train_frames": 4, "n_test_frames": 3, "state_names": ["knob", "arm"]}
+         "heldout_spread": sp.tolist(), "linear_rmse_over_std": (2.0 * sp[0], 0.5 * sp[1]), "n_train_frames": 4, "n_test_frames": 3, "state_names": ["knob", "arm"]}
     knob, arm = format_probe(r).splitlines()[1:3]
     assert "not meaningful" in knob and "not meaningful" not in arm
     assert f"RMS error {2.0 * sp[0]:.2f}" in knob                      # sqrt(1 - (-3)) x the spread

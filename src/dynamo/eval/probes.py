@@ -63,22 +63,28 @@ def heldout_spread(Ytr: np.ndarray, Yte: np.ndarray) -> np.ndarray:
 LOW_SPREAD = 0.3
 
 
-def linear_probe(Xtr, Ytr, Xte, Yte, ep_tr=None, alphas=(1e-2, 1e-1, 1, 10, 100, 1000)) -> np.ndarray:
+def fit_linear_probe(Xtr, Ytr, ep_tr=None, alphas=(1e-2, 1e-1, 1, 10, 100, 1000)):
+    """A ridge read-out of Ytr from standardised Xtr: (predict, alpha), where predict(X) -> Yhat. The alpha is chosen
+    on an inner episode split of the training data (every 5th episode of ``ep_tr``), never on held-out episodes."""
     mu, sd = Xtr.mean(0), Xtr.std(0) + 1e-6
-    Xtr, Xte = (Xtr - mu) / sd, (Xte - mu) / sd
-    # choose alpha on an inner episode split of the training data (never on the held-out episodes)
+    Z = (Xtr - mu) / sd
     if ep_tr is not None and len(np.unique(ep_tr)) >= 4:
-        uniq = np.unique(ep_tr)
-        inner_val = np.isin(ep_tr, uniq[:: 5])
+        inner_val = np.isin(ep_tr, np.unique(ep_tr)[:: 5])
         scores = []
         for a in alphas:
-            W = ridge_fit(Xtr[~inner_val], Ytr[~inner_val], a)
-            scores.append(r2_score(Ytr[inner_val], ridge_predict(Xtr[inner_val], W), Ytr[~inner_val].mean(0)).mean())
+            W = ridge_fit(Z[~inner_val], Ytr[~inner_val], a)
+            scores.append(r2_score(Ytr[inner_val], ridge_predict(Z[inner_val], W), Ytr[~inner_val].mean(0)).mean())
         alpha = alphas[int(np.argmax(scores))]
     else:
         alpha = 1.0
-    W = ridge_fit(Xtr, Ytr, alpha)
-    return r2_score(Yte, ridge_predict(Xte, W), Ytr.mean(0))
+    W = ridge_fit(Z, Ytr, alpha)
+    return (lambda X: ridge_predict((X - mu) / sd, W)), alpha
+
+
+def linear_probe(Xtr, Ytr, Xte, Yte, ep_tr=None, alphas=(1e-2, 1e-1, 1, 10, 100, 1000)) -> np.ndarray:
+    """Per-column held-out R^2 of :func:`fit_linear_probe`."""
+    predict, _ = fit_linear_probe(Xtr, Ytr, ep_tr, alphas)
+    return r2_score(Yte, predict(Xte), Ytr.mean(0))
 
 
 def knn_indices(Xq: np.ndarray, Xdb: np.ndarray, k: int, chunk: int = 1024) -> np.ndarray:
@@ -243,9 +249,12 @@ def format_probe(r: dict) -> str:
     w = max(10, max(len(n) for n in names) + 1)
     lines = [f"{'state':<{w}} {'R^2':>7} {'kNN err':>9} {'random':>9} {'ratio':>7}"]
     spread = r.get("heldout_spread") or [None] * len(names)
-    for n, a, b, c, sp in zip(names, r["linear_r2"], r["knn_error"], r["knn_error_random"], spread):
-        flag = (f"  held-out spread {sp:.2f} of training's: R^2 not meaningful, RMS error {np.sqrt(max(1 - a, 0)) * sp:.2f}"
-                f" of the training std" if sp is not None and sp < LOW_SPREAD else "")
+    err = r.get("linear_rmse_over_std") or [None] * len(names)
+    for n, a, b, c, sp, e in zip(names, r["linear_r2"], r["knn_error"], r["knn_error_random"], spread, err):
+        flag = ""
+        if sp is not None and sp < LOW_SPREAD:
+            flag = f"  held-out spread {sp:.2f} of training's: R^2 not meaningful" + (
+                f", RMS error {e:.2f} of the training std" if e is not None else "")
         lines.append(f"{n:<{w}} {a:7.3f} {b:9.4f} {c:9.4f} {b / max(c, 1e-12):7.3f}{flag}")
     lines.append(f"{'mean':<{w}} {r['linear_r2_mean']:7.3f}")
     if "nn_action_mse" in r:

@@ -1,6 +1,6 @@
 """Is it the head or the embedding? Push-T's pixel heads score 0.05-0.09 where the state head scores 0.54. This
 writes stores whose `state` is what a frozen encoder's embedding says linearly of the state: a ridge probe fitted on
-the 100 training demos' embeddings (alpha chosen on an inner episode split), applied to them and to the held-out demos
+the 100 training demos' embeddings (`dynamo probe`'s read-out: alpha chosen on an inner episode split), applied to them and to the held-out demos
 100-119. `--keep-agent` keeps the true agent position (dims 0-1) and replaces only the block's (2-4), as the
 "+ agent position" heads see it. A VQ-BeT trained on such a store with `--encoder state` has a 5-D input that cannot
 identify frames, and holds exactly the embedding's linear precision about the state; its held-out action error
@@ -18,7 +18,7 @@ from dynamo.data.features import embed_store
 from dynamo.data.store import EpisodeStore
 from dynamo.data.writer import write_store
 from dynamo.encoders import load_encoder
-from dynamo.eval.probes import r2_score, ridge_fit, ridge_predict
+from dynamo.eval.probes import fit_linear_probe, r2_score
 
 p = argparse.ArgumentParser()
 p.add_argument("--encoder", required=True)
@@ -31,21 +31,13 @@ s64, s120 = EpisodeStore(a.data64), EpisodeStore(a.data120)
 enc = load_encoder(a.encoder)
 X64, X120 = embed_store(s64, enc), embed_store(s120, enc)
 Y64, Y120 = s64.array("state"), s120.array("state")
-mu, sd = X64.mean(0), X64.std(0) + 1e-6
-Z64, Z120 = (X64 - mu) / sd, (X120 - mu) / sd
 ep = np.repeat(np.arange(s64.n_episodes), s64.episode_lengths)
-inner = np.isin(ep, np.arange(0, s64.n_episodes, 5))
-scores = {}
-for alpha in (1e-1, 1, 10, 100, 1000, 1e4):
-    W = ridge_fit(Z64[~inner], Y64[~inner], alpha)
-    scores[alpha] = float(r2_score(Y64[inner], ridge_predict(Z64[inner], W), Y64[~inner].mean(0)).mean())
-alpha = max(scores, key=scores.get)
-W = ridge_fit(Z64, Y64, alpha)
-P64, P120 = ridge_predict(Z64, W).astype(np.float32), ridge_predict(Z120, W).astype(np.float32)
+predict, alpha = fit_linear_probe(X64, Y64, ep)          # dynamo probe's read-out: alpha on an inner episode split
+P64, P120 = predict(X64).astype(np.float32), predict(X120).astype(np.float32)
 if a.keep_agent:
     P64[:, :2], P120[:, :2] = Y64[:, :2], Y120[:, :2]
 held = np.arange(s120.episode_starts[100], s120.n_steps)
-report = {"encoder": a.encoder, "keep_agent": a.keep_agent, "alpha": alpha, "inner_r2": scores,
+report = {"encoder": a.encoder, "keep_agent": a.keep_agent, "alpha": alpha,
           "heldout_r2": r2_score(Y120[held], P120[held], Y64.mean(0)).tolist(),
           "train_r2": r2_score(Y64, P64).tolist()}
 out = Path(a.out); out.mkdir(parents=True, exist_ok=True)
