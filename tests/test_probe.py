@@ -82,3 +82,23 @@ def test_probe_reports_the_held_out_spread(toy_store):
     sp = np.sqrt(((y_te - y_tr.mean(0)) ** 2).mean(0)) / y_tr.std(0)
     np.testing.assert_allclose(r["heldout_spread"], sp, rtol=1e-5)
     assert max(r["linear_rmse_over_std"]) < 0.05                     # the state reads itself: no error
+
+
+def test_a_feature_nearly_off_in_training_does_not_wreck_held_out_frames():
+    """A ReLU unit that is almost never on: 1e-5 of noise in training, 0.05 in some held-out frames. Scaled by its
+    own std it would weigh a thousand times a live unit there; with the std floored (as the policies' z-score is)
+    the probe reads the target as it does without that unit."""
+    from dynamo.eval.probes import linear_probe
+
+    rng = np.random.default_rng(0)
+    n_tr, n_te = 2000, 400
+    y = rng.normal(size=(n_tr + n_te, 1))
+    live = np.concatenate([y + 0.3 * rng.normal(size=y.shape), rng.normal(size=(len(y), 7))], axis=1)
+    dead = np.abs(rng.normal(size=(len(y), 1))) * 1e-5
+    dead[n_tr::4] = 0.05                                                 # turned on in a quarter of held-out frames
+    ep = np.repeat(np.arange(20), n_tr // 20)
+    X = np.concatenate([live, dead], axis=1)
+    without = linear_probe(live[:n_tr], y[:n_tr], live[n_tr:], y[n_tr:], ep_tr=ep)
+    with_dead = linear_probe(X[:n_tr], y[:n_tr], X[n_tr:], y[n_tr:], ep_tr=ep)
+    assert without[0] > 0.85
+    np.testing.assert_allclose(with_dead, without, atol=0.02)

@@ -65,9 +65,14 @@ LOW_SPREAD = 0.3
 
 def fit_linear_probe(Xtr, Ytr, ep_tr=None, alphas=(1e-2, 1e-1, 1, 10, 100, 1000)):
     """A ridge read-out of Ytr from standardised Xtr: (predict, alpha), where predict(X) -> Yhat. The alpha is chosen
-    on an inner episode split of the training data (every 5th episode of ``ep_tr``), never on held-out episodes."""
-    mu, sd = Xtr.mean(0), Xtr.std(0) + 1e-6
-    Z = (Xtr - mu) / sd
+    on an inner episode split of the training data (every 5th episode of ``ep_tr``), never on held-out episodes.
+    Features whose training std is under 1e-2 x the mean std are left out (constant to the probe): a unit nearly
+    never on in the training frames (a ReLU of a random network) would otherwise be scaled up by its own tiny std and
+    swamp the prediction of a held-out frame that turns it on."""
+    sd = Xtr.std(0)
+    keep = sd >= 1e-2 * max(float(sd.mean()), 1e-12)
+    mu, sd = Xtr.mean(0)[keep], sd[keep]
+    Z = (Xtr[:, keep] - mu) / sd
     if ep_tr is not None and len(np.unique(ep_tr)) >= 4:
         inner_val = np.isin(ep_tr, np.unique(ep_tr)[:: 5])
         scores = []
@@ -78,7 +83,7 @@ def fit_linear_probe(Xtr, Ytr, ep_tr=None, alphas=(1e-2, 1e-1, 1, 10, 100, 1000)
     else:
         alpha = 1.0
     W = ridge_fit(Z, Ytr, alpha)
-    return (lambda X: ridge_predict((X - mu) / sd, W)), alpha
+    return (lambda X: ridge_predict((X[:, keep] - mu) / sd, W)), alpha
 
 
 def linear_probe(Xtr, Ytr, Xte, Yte, ep_tr=None, alphas=(1e-2, 1e-1, 1, 10, 100, 1000)) -> np.ndarray:
