@@ -5,26 +5,29 @@
 # error of random-init embeddings, before any rollout), with and without the agent position (--proprio 2).
 # Store: data64 (100 demos); held-out: demos 100-119 of data120; rollouts: 3 evaluation seeds x 50.
 # LANE=random | dynamo (two lanes side by side at one thread each). Each step is skipped when its output exists;
-# the pretraining resumes from its last checkpoint when rerun.
+# the pretraining resumes from its last checkpoint when rerun. PSEED=N (default 0, the first round) repeats a lane with
+# another pretraining seed (--set seed=N) or another random init (--encoder random:N); N > 0 gets its own names.
 set -euo pipefail
 OUT=${OUT:-/work/exp/pusht}
 EPS=${EPS:-50}
 NOISE=${NOISE:-0.5}
 LANE=${LANE:?set LANE=random or LANE=dynamo}
 VARIANTS=${VARIANTS:-"plain proprio"}
+PSEED=${PSEED:-0}
+SFX=""; SEEDARG=(); [ "$PSEED" = 0 ] || { SFX=_ps$PSEED; SEEDARG=(--set seed="$PSEED"); }
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 [ -d "$OUT/data64" ] || dynamo collect pusht --episodes 100 --image-size 64 --seed 0 --workers 1 --out "$OUT/data64"
 [ -d "$OUT/data120" ] || dynamo collect pusht --episodes 120 --image-size 64 --seed 0 --workers 1 --out "$OUT/data120"
 if [ "$LANE" = dynamo ]; then
-  R=$OUT/runs/dynamo40         # the paper's 40 epochs, 64 windows a step as segments of 16 frames (resumable)
-  args=(--data "$OUT/data64" --preset pusht --epochs 40 --set segment_len=16 --set ckpt_every=222 --no-progress
-        --out "$R")
+  R=$OUT/runs/dynamo40$SFX     # the paper's 40 epochs, 64 windows a step as segments of 16 frames (resumable)
+  args=(--data "$OUT/data64" --preset pusht --epochs 40 --set segment_len=16 --set ckpt_every=222 "${SEEDARG[@]}"
+        --no-progress --out "$R")
   if [ ! -f "$R/encoder.safetensors" ]; then
     if [ -f "$R/ckpt/LATEST" ]; then dynamo pretrain "${args[@]}" --resume; else dynamo pretrain "${args[@]}"; fi
   fi
-  ENC=$R; TAG=dynamo40
+  ENC=$R; TAG=dynamo40$SFX
 else
-  ENC=random; TAG=random
+  ENC=random; [ "$PSEED" = 0 ] || ENC=random:$PSEED; TAG=random$SFX
 fi
 [ -f "$OUT/probe_$TAG.json" ] || dynamo probe --encoder "$ENC" --data "$OUT/data64" --json | tail -1 > "$OUT/probe_$TAG.json"
 for v in $VARIANTS; do
