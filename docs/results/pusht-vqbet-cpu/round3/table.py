@@ -35,27 +35,19 @@ for v, name in (("proprio", "+ agent position (--proprio 2)"), ("plain", "plain"
         print(f"\nPaired by evaluation seed, DynaMo minus random init over {len(diffs)} pairs (2 x 2 runs x 3 seeds "
               f"where present): mean {np.mean(diffs):+.3f}, min {min(diffs):+.3f}, max {max(diffs):+.3f}, "
               f"{sum(d > 0 for d in diffs)} of {len(diffs)} positive.")
-# the probes, all with this round's probe (features nearly constant in training left out), on data64's held-out
-# episodes: five random inits (torch seeds 0-4) and both DynaMo pretraining seeds
-print("\n| encoder (probes/) | R² agent x, y | R² block x, y | R² angle | kNN ratio agent x, y | kNN ratio block x, y | 1-NN action MSE |")
-print("|---|---|---|---|---|---|---|")
+# the probes, all with this round's probe (features nearly constant in training left out): five random inits (torch
+# seeds 0-4) and both DynaMo pretraining seeds, on data64's held-out episodes of split 0 (`dynamo probe`'s default)
+# and of split 1 (`--seed 1`: the episodes pretraining seed 1 held out, which pretraining seed 0 trained on)
 names = [("random init, torch seed 0", "random")] + [(f"random init, torch seed {i}", f"random_{i}") for i in range(1, 5)] + [
     ("DynaMo 40 ep, pretraining seed 0", "runs_dynamo40"), ("DynaMo 40 ep, pretraining seed 1", "runs_dynamo40_ps1")]
-for label, n in names:
-    r = load(f"{D}/probes/probe_{n}.json")
-    if not r: continue
-    a, k = r["linear_r2"], r["knn_error_ratio"]
-    print(f"| {label} | {a[0]:.2f}, {a[1]:.2f} | {a[2]:.2f}, {a[3]:.2f} | {a[4]:.2f} | {k[0]:.2f}, {k[1]:.2f} | "
-          f"{k[2]:.2f}, {k[3]:.2f} | {r['nn_action_mse']:.0f} |")
-
-# the same probes on the other split (dynamo probe --seed 1: the episodes pretraining seed 1 held out, which pretraining
-# seed 0 trained on)
-print("\nSplit 1 (`--seed 1`, held-out episodes 0, 3, 13, 21, 23, 72, 78, 81, 85, 94):\n")
-print("| encoder (probes/*_split1) | R² agent x, y | R² block x, y | R² angle | kNN ratio agent x, y | kNN ratio block x, y | 1-NN action MSE |")
-print("|---|---|---|---|---|---|---|")
-for label, n in names:
-    r = load(f"{D}/probes/probe_{n}_split1.json")
-    if not r: continue
-    a, k = r["linear_r2"], r["knn_error_ratio"]
-    print(f"| {label} | {a[0]:.2f}, {a[1]:.2f} | {a[2]:.2f}, {a[3]:.2f} | {a[4]:.2f} | {k[0]:.2f}, {k[1]:.2f} | "
-          f"{k[2]:.2f}, {k[3]:.2f} | {r['nn_action_mse']:.0f} |")
+for title, suffix in (("Split 0 (the default):", ""),
+                      ("Split 1 (`--seed 1`, held-out episodes 0, 3, 13, 21, 23, 72, 78, 81, 85, 94):", "_split1")):
+    print(f"\n{title}\n")
+    print("| encoder (probes/) | R² agent x, y | R² block x, y | R² angle | kNN ratio agent x, y | kNN ratio block x, y | 1-NN action MSE |")
+    print("|---|---|---|---|---|---|---|")
+    for label, n in names:
+        r = load(f"{D}/probes/probe_{n}{suffix}.json")
+        if not r: continue
+        a, k = r["linear_r2"], r["knn_error_ratio"]
+        print(f"| {label} | {a[0]:.2f}, {a[1]:.2f} | {a[2]:.2f}, {a[3]:.2f} | {a[4]:.2f} | {k[0]:.2f}, {k[1]:.2f} | "
+              f"{k[2]:.2f}, {k[3]:.2f} | {r['nn_action_mse']:.0f} |")
