@@ -7,7 +7,8 @@ import pytest
 
 from dynamo import DynamoError
 from dynamo.cli import main
-from dynamo.eval.probes import format_probe, heldout_spread, probe_embeddings, r2_score, ridge_fit, ridge_predict
+from dynamo.eval.probes import (format_probe, heldout_spread, linear_probe, probe_embeddings, r2_score, ridge_fit,
+                                 ridge_predict)
 
 
 def test_ridge_and_r2_by_hand():
@@ -86,10 +87,8 @@ def test_probe_reports_the_held_out_spread(toy_store):
 
 def test_a_feature_nearly_off_in_training_does_not_wreck_held_out_frames():
     """A ReLU unit that is almost never on: 1e-5 of noise in training, 0.05 in some held-out frames. Scaled by its
-    own std it would weigh a thousand times a live unit there; with the std floored (as the policies' z-score is)
-    the probe reads the target as it does without that unit."""
-    from dynamo.eval.probes import linear_probe
-
+    own std it would weigh a thousand times a live unit there; left out as nearly constant, the probe reads the
+    target as it does without that unit."""
     rng = np.random.default_rng(0)
     n_tr, n_te = 2000, 400
     y = rng.normal(size=(n_tr + n_te, 1))
