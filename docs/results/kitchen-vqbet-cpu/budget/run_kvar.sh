@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The kitchen state row, regularised variants of the `kitchen` default head (6,000 prior steps, temperature 0.1) on
-# the 100-demo DART store, 3 evaluation seeds x 50: NAME and its --set overrides, as "name:key=value,key=value".
+# the 100-demo DART store, 3 evaluation seeds x 50: NAME and its --set overrides, as "name:key=value,key=value"
+# (run_k24.sh collects the store first: collect kitchen --episodes 100 --set action_noise=0.1 --state-only).
 set -euo pipefail
 cd /work/main
 OUT=${OUT:-/work/exp/kitchen}
