@@ -81,6 +81,34 @@ def test_policy_fits_tiny_dataset(name):
     assert err < 0.5 * baseline, (name, err, baseline)
 
 
+def test_a_nan_gradient_with_a_finite_loss_stops_the_fit_before_its_update():
+    """A finite loss whose gradient is NaN (0 * sqrt(0 * sum(w)): its derivative is 0 * inf) stops the fit with
+    the step named, before the update would make every weight NaN (and, at the last step, be saved)."""
+    import dataclasses
+
+    from dynamo.errors import DynamoError
+    feats, acts, ends = line_world(episodes=4)
+    pol = build("mlp", feats, acts, steps=20)
+    w = PolicyWindows(feats, acts, ends, pol.config.obs_horizon, pol.config.pred_horizon)
+    real_phases, calls = pol.phases, {"n": 0}
+
+    def phases(total):
+        out = []
+        for ph in real_phases(total):
+            def loss_fn(batch, real=ph.loss_fn, params=ph.params):
+                calls["n"] += 1
+                loss, parts = real(batch)
+                if calls["n"] == 5:
+                    loss = loss + 0.0 * torch.sqrt(0.0 * params[0].sum())
+                return loss, parts
+            out.append(dataclasses.replace(ph, loss_fn=loss_fn))
+        return out
+    pol.phases = phases
+    with pytest.raises(DynamoError, match=r"gradient norm is nan at step 5/20 of phase"):
+        fit(pol, w, progress=False)
+    assert all(torch.isfinite(p).all() for p in pol.parameters())
+
+
 @pytest.mark.parametrize("name", POLICIES)
 def test_save_load_round_trip_identical_actions(tmp_path, name):
     feats, acts, ends = line_world(episodes=4)

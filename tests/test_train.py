@@ -82,6 +82,48 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_checkpoint(toy_store, t
     assert hashlib.sha256(ck.read_bytes()).hexdigest() == before
 
 
+class _StandInEvent:
+    """torch.cuda.Event for the lazy (CUDA) path of the non-finite check, run on the CPU."""
+    def record(self):
+        pass
+
+    def synchronize(self):
+        pass
+
+
+def _nan_grad_at_call(trainer, n: int) -> None:
+    """The n-th forward's loss stays finite, its gradient is NaN: 0 * sqrt(0 * sum(w)) is 0, and its derivative
+    0 * (1 / (2 sqrt(0))) * 0 is NaN, as a finite loss can give where a norm or a square root meets zero."""
+    real_forward = trainer.objective.forward
+    calls = {"n": 0}
+    w = next(p for p in trainer.objective.parameters() if p.requires_grad)
+
+    def forward(batch):
+        calls["n"] += 1
+        out = real_forward(batch)
+        if calls["n"] == n:
+            out["loss"] = out["loss"] + 0.0 * torch.sqrt(0.0 * w.sum())
+        return out
+    trainer.objective.forward = forward
+    trainer.model = trainer.objective
+
+
+@pytest.mark.parametrize("lazy", [False, True])
+def test_nan_gradient_with_a_finite_loss_stops_before_the_update(toy_store, tmp_path, monkeypatch, lazy):
+    """A finite loss with a NaN gradient (what a CI run once showed as "loss is nan at step 1": the update of
+    step 0 had made every weight NaN) stops at its own step, naming the gradient; on the CPU before the update,
+    so the weights stay finite; on the CUDA path (lazy, stand-in event) before the next checkpoint."""
+    monkeypatch.setattr(torch.cuda, "Event", _StandInEvent)
+    t = Trainer(cfg(steps=6, ckpt_every=2), toy_store.path, tmp_path / "run", progress=False)
+    t.guard.lazy = lazy
+    _nan_grad_at_call(t, 4)
+    with pytest.raises(DynamoError, match=r"gradient norm is nan at step 3.*step-0000002.*untouched"):
+        t.fit()
+    assert json.loads((tmp_path / "run" / "ckpt" / "LATEST").read_text())["step"] == 2
+    finite = all(torch.isfinite(p).all() for p in t.objective.parameters())
+    assert finite != lazy   # the CPU check comes before the update; the lazy one a step later, before any checkpoint
+
+
 def test_bad_inputs(toy_store, tmp_path):
     with pytest.raises(DynamoError, match="fewer than obs_context"):
         Trainer(cfg(obs_context=200, steps=1), toy_store.path, tmp_path / "r", progress=False)
@@ -281,13 +323,7 @@ def test_compile_keeps_names_and_results(toy_store, tmp_path, monkeypatch):
 def test_nan_guard_lazy_path_reports_the_step(toy_store, tmp_path, monkeypatch, lazy):
     """The CUDA path of the non-finite check (read one step late, and before every checkpoint), run on the CPU
     with a stand-in CUDA event: same error, same untouched checkpoint."""
-    class Event:
-        def record(self):
-            pass
-
-        def synchronize(self):
-            pass
-    monkeypatch.setattr(torch.cuda, "Event", Event)
+    monkeypatch.setattr(torch.cuda, "Event", _StandInEvent)
     t = Trainer(cfg(steps=6, ckpt_every=2), toy_store.path, tmp_path / "run", progress=False)
     t.guard.lazy = lazy
     _nan_loss_at_call(t, 4)   # step 3: with the lazy check, found at step 4 (before the checkpoint of step 4)

@@ -61,31 +61,33 @@ def channels_last_frames(frames: torch.Tensor) -> torch.Tensor:
 
 
 class FiniteGuard:
-    """Stops training on a non-finite loss (``on_bad(value, step)`` raises). On the CPU at once, before the step's
-    update; on CUDA without a host sync: the loss is copied to pinned memory and read at the next step's check or
-    at ``flush()``, which the trainer calls before every checkpoint, so no checkpoint holds such an update."""
+    """Stops training on a non-finite loss or gradient norm (``on_bad(what, value, step)`` raises). On the CPU at
+    once: a bad loss before the step's backward, a bad gradient (a finite loss can still give one) before the
+    optimiser's update, so the weights stay finite. On CUDA without a host sync: the value is copied to pinned
+    memory and read at the next check or at ``flush()``, which the trainer calls before every checkpoint, so no
+    checkpoint holds such an update."""
 
     def __init__(self, device: torch.device, on_bad):
-        self.lazy, self.on_bad, self.pending = device.type == "cuda", on_bad, None
+        self.lazy, self.on_bad, self.pending = device.type == "cuda", on_bad, []
 
-    def check(self, loss: torch.Tensor, step: int):
+    def check(self, value: torch.Tensor, step: int, what: str = "loss"):
         if not self.lazy:
-            if not torch.isfinite(loss):
-                self.on_bad(loss.item(), step)
+            if not torch.isfinite(value):
+                self.on_bad(what, value.item(), step)
             return
-        self.flush()
-        host = loss.detach().float().to("cpu", non_blocking=True)   # pinned: the copy is queued, not waited for
+        if self.pending and self.pending[0][2] < step:
+            self.flush()                                           # the earlier step's values, queued long ago
+        host = value.detach().float().to("cpu", non_blocking=True)   # pinned: the copy is queued, not waited for
         done = torch.cuda.Event()
         done.record()
-        self.pending = (host, done, step)
+        self.pending.append((host, done, step, what))
 
     def flush(self):
-        if self.pending is not None:
-            host, done, step = self.pending
-            self.pending = None
+        pending, self.pending = self.pending, []
+        for host, done, step, what in pending:
             done.synchronize()
             if not math.isfinite(host.item()):
-                self.on_bad(host.item(), step)
+                self.on_bad(what, host.item(), step)
 
 
 class Trainer:
@@ -207,15 +209,16 @@ class Trainer:
         # the gradient's total norm (logged), clipped to grad_clip when that is set (0: no clipping)
         gnorm = torch.nn.utils.clip_grad_norm_([p for p in self.objective.parameters() if p.requires_grad],
                                                cfg.grad_clip if cfg.grad_clip else float("inf"))
+        self.guard.check(gnorm, self.step, what="gradient norm")
         self.opt.step()
         self.step += 1
         self.objective.on_step(self.step, self.total_steps)
         return out, gnorm, lr
 
-    def _non_finite(self, value: float, step: int):
+    def _non_finite(self, what: str, value: float, step: int):
         last_ck = read_latest(self.run)
         raise DynamoError(
-            f"{self.run}: loss is {value} at step {step}; stopped, the last checkpoint "
+            f"{self.run}: {what} is {value} at step {step}; stopped, the last checkpoint "
             f"({last_ck['dir'] if last_ck else 'none'}) is untouched"
         )
 

@@ -65,8 +65,13 @@ def fit(policy: Policy, windows: PolicyWindows, log_dir: str | Path | None = Non
                                           "check the data")
                     opt.zero_grad(set_to_none=True)
                     loss.backward()
-                    if c.grad_clip:
-                        torch.nn.utils.clip_grad_norm_(ph.params, c.grad_clip)
+                    # clipped to grad_clip when set; a finite loss can still give a NaN gradient, which would
+                    # make every weight NaN in this update, and the last step's would be saved
+                    gnorm = torch.nn.utils.clip_grad_norm_(ph.params, c.grad_clip or float("inf"))
+                    if not math.isfinite(gn := float(gnorm)):
+                        raise DynamoError(f"{policy.name}: the gradient norm is {gn} at step {step + 1}/{ph.steps} "
+                                          f"of phase {ph.name} (the loss {value:g}); nothing was written: check "
+                                          "the data")
                     opt.step()
                     sched.step()
                     if ph.after_step:
