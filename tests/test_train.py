@@ -124,6 +124,19 @@ def test_nan_gradient_with_a_finite_loss_stops_before_the_update(toy_store, tmp_
     assert finite != lazy   # the CPU check comes before the update; the lazy one a step later, before any checkpoint
 
 
+def test_bf16_auto_on_the_cpu_only_from_64_px(toy_store, tmp_path, monkeypatch):
+    """bf16=auto on a CPU that has bf16 stays float32 below 64 px (at 16 px step 0's gradient was inf in 4 of 10
+    bf16 runs), and is bf16 from 64 px; bf16=on is always on."""
+    import dynamo.train as train_mod
+    monkeypatch.setattr(train_mod, "bf16_supported", lambda device: True)
+    assert min(toy_store.image_shape) < 64
+    assert not Trainer(cfg(steps=1), toy_store.path, tmp_path / "a", progress=False).use_bf16
+    assert Trainer(cfg(steps=1, bf16="on"), toy_store.path, tmp_path / "b", progress=False).use_bf16
+    from dynamo.data.store import EpisodeStore
+    monkeypatch.setattr(EpisodeStore, "image_shape", property(lambda self: (64, 64)))
+    assert Trainer(cfg(steps=1), toy_store.path, tmp_path / "c", progress=False).use_bf16
+
+
 def test_bad_inputs(toy_store, tmp_path):
     with pytest.raises(DynamoError, match="fewer than obs_context"):
         Trainer(cfg(obs_context=200, steps=1), toy_store.path, tmp_path / "r", progress=False)

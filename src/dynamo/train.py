@@ -154,7 +154,11 @@ class Trainer:
         spe = self.windows.steps_per_epoch
         self.total_steps = int(cfg.steps) if cfg.steps else max(1, int(round(cfg.epochs * spe)))
         self.warmup = int(round(cfg.warmup_epochs * spe)) if cfg.steps is None else min(int(round(cfg.warmup_epochs * spe)), self.total_steps // 8)
-        self.use_bf16 = cfg.bf16 == "on" or (cfg.bf16 == "auto" and bf16_supported(self.device.type))
+        self.use_bf16 = cfg.bf16 == "on" or (cfg.bf16 == "auto" and bf16_supported(self.device.type)
+                                             and (self.device.type != "cpu" or min(self.store.image_shape) >= 64))
+        # auto on the CPU needs 64 px or more: below, ResNet18's last stage is one position per image, its batch
+        # norm's statistics nearly vanish over a small batch, and in bf16 step 0's gradient was inf in 4 of 10
+        # runs at 16 px (float32: 0 of 10; the quickstart test's flake)
         self.guard = FiniteGuard(self.device, self._non_finite)
         self.step = 0
 
