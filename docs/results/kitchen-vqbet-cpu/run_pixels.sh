@@ -6,6 +6,8 @@
 # default was chosen on, state-only there), the first 100 to pretrain and fit on, the last 10 held out for the
 # offline action error (the probes hold out the pretraining run's own 10 validation episodes of the 100). Rollouts: 3 evaluation seeds x 50.
 # LANE=random | dynamo (the two lanes side by side at one thread each). Each step is skipped when its output exists.
+# A longer pretraining is its own run and tag: STEPS=15500 RUN=dynamo_px_n01_15k TAG=dynamo15k (VARIANTS=" ": only
+# pretrain and probe, at OMP_NUM_THREADS=2; then one lane per variant at one thread).
 set -euo pipefail
 OUT=${OUT:-/work/exp/kitchen}
 EPS=${EPS:-50}
@@ -18,13 +20,13 @@ D=$OUT/px110_n01; T=$OUT/px100_n01
 [ -d "$T" ] || dynamo eval-offline --data "$D" --holdout 10 --write-train "$T"
 if [ "$LANE" = dynamo ]; then
   # STEPS steps of 64 encoder images (segments of 16 frames reused as 2-frame windows), resumable: rerun
-  R=$OUT/runs/dynamo_px_n01
+  R=$OUT/runs/${RUN:-dynamo_px_n01}
   args=(--data "$T" --preset kitchen --steps "$STEPS" --batch-size 64 --set segment_len=16 --set ckpt_every=100
         --no-progress --out "$R")
   if [ ! -f "$R/encoder.safetensors" ]; then
     if [ -f "$R/ckpt/LATEST" ]; then dynamo pretrain "${args[@]}" --resume; else dynamo pretrain "${args[@]}"; fi
   fi
-  ENC=$R; TAG=dynamo
+  ENC=$R; TAG=${TAG:-dynamo}
 else
   ENC=random; TAG=random
 fi

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# The pixel column's DynaMo rows at the paper's 40 epochs (15,500 steps of 64 encoder images), as run 2026-12-21:
+# pretraining and probe at two threads (77 min), then one lane per head variant side by side at one thread each
+# (the head, its held-out action error, 3 evaluation seeds x 50). The random-init rows are run_pixels.sh's.
+set -euo pipefail
+H=$(cd "$(dirname "$0")" && pwd)
+OUT=${OUT:-/work/exp/kitchen}
+export OUT STEPS=15500 RUN=dynamo_px_n01_15k TAG=dynamo15k LANE=dynamo
+OMP_NUM_THREADS=2 VARIANTS=" " bash "$H/run_pixels.sh"
+for v in proprio plain; do
+  OMP_NUM_THREADS=1 VARIANTS=$v bash "$H/run_pixels.sh" > "$OUT/lane15k_$v.log" 2>&1 &
+done
+wait
