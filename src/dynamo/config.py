@@ -82,7 +82,7 @@ class PretrainConfig:
     # --- run mechanics
     seed: int = 0
     val_fraction: float = 0.1         # held-out episodes (never trained on; probes use them)
-    bf16: str = "auto"                # auto | on | off
+    bf16: str = "auto"                # auto (a GPU with bf16; a CPU with bf16 from 64 px) | on | off
     channels_last: bool = False
     compile: bool = False             # torch.compile the encoder (in place; pays on a GPU over a long run)
     ckpt_every: int = 500             # steps
