@@ -2,6 +2,7 @@
 # The pixel column's DynaMo rows at the paper's 40 epochs (15,500 steps of 64 encoder images), as run 2026-12-21:
 # pretraining and probe at two threads (77 min), then one lane per head variant side by side at one thread each
 # (the head, its held-out action error, 3 evaluation seeds x 50). The random-init rows are run_pixels.sh's.
+# The same commands ran as two jobs: the pretraining, then a waiter that started the two lanes when it ended.
 set -euo pipefail
 H=$(cd "$(dirname "$0")" && pwd)
 OUT=${OUT:-/work/exp/kitchen}
