@@ -1,4 +1,4 @@
-"""Where a state policy's rollouts leave its demonstrations: the distance of each rollout state to its nearest
+"""Where a policy's rollouts leave its demonstrations: the distance of each rollout state to its nearest
 demo state, over time, beside the tasks completed so far.
 
     python benchmarks/rollout_drift.py POLICY DATA [--episodes 10] [--seed 0] [--set temperature=0] [--ignore 26-29]
@@ -10,7 +10,10 @@ the scale) and of the tasks completed; then, per episode, where it ends: the tas
 the nearest demo state most often over its last ``--tail`` steps, the median distance there and how far the arm
 (the first ``--arm`` dims) moves a step. The step where the distance grows names the failure: a drift before a
 fork, or the fork itself.
-State policies only (``--encoder state``); the demo store may be state-only.
+The distance is always in the env's state, for a policy on pixels too (``--encoder`` a run or ``random``): then the
+env renders at the policy's image size, as ``dynamo eval`` does, and the policy sees pixels while the script reads
+the state beside them; so a state policy and a pixel policy are measured against the same demos in the same units.
+The demo store may be state-only.
 """
 
 from __future__ import annotations
@@ -56,7 +59,9 @@ def main(argv=None) -> int:
     scale = float(np.median(np.linalg.norm(steps, axis=1)))
     policy = load_policy(a.policy, overrides=parse_sets(a.set) or None)
     mod = env_module(env_name)
-    env = mod.make_env(image_size=16, render=False)
+    pixels = getattr(policy, "encoder", None) is not None
+    env = (mod.make_env(image_size=policy.image_size or 96) if pixels     # the frames the policy was trained on
+           else mod.make_env(image_size=16, render=False))                # the state only: no pixels to render
     curves, ends = [], []
     for i in range(a.episodes):
         run = run_episode(env, policy, eval_seed(a.seed, i), getattr(mod, "MAX_STEPS", 400))
@@ -73,7 +78,9 @@ def main(argv=None) -> int:
                      "demo_time_count": int(n_mode), "distance": float(np.median(d[tail])), "arm_move": move})
     env.close()
     T = max(len(d) for d, _ in curves)
-    print(f"{a.policy} on {a.episodes} episodes (eval seed {a.seed}); demo step-to-step distance (median) {scale:.3f}")
+    seen = f"pixels at {policy.image_size} px" if pixels else "the state"
+    print(f"{a.policy} ({seen}) on {a.episodes} episodes (eval seed {a.seed}); "
+          f"demo step-to-step distance (median) {scale:.3f}")
     print(" step  nearest-demo distance (median, max over episodes)  tasks done (median)")
     rows = []
     for t in range(0, T, a.every):
@@ -88,7 +95,7 @@ def main(argv=None) -> int:
               f"({e['demo_time_count']}x), distance {e['distance']:.2f}, arm moves {e['arm_move']:.4f} a step")
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"scale": scale, "rows": rows, "ends": ends}, f)
+            json.dump({"scale": scale, "pixels": pixels, "rows": rows, "ends": ends}, f)
     return 0
 
 

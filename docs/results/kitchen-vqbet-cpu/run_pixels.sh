@@ -7,7 +7,8 @@
 # offline action error (the probes hold out the pretraining run's own 10 validation episodes of the 100). Rollouts: 3 evaluation seeds x 50.
 # LANE=random | dynamo (the two lanes side by side at one thread each). Each step is skipped when its output exists.
 # A longer pretraining is its own run and tag: STEPS=15500 RUN=dynamo_px_n01_15k TAG=dynamo15k (VARIANTS=" ": only
-# pretrain and probe, at OMP_NUM_THREADS=2; then one lane per variant at one thread).
+# pretrain and probe, at OMP_NUM_THREADS=2; then one lane per variant at one thread). SEED=1 adds --set seed=1 to the
+# pretraining (its own run and tag: run_pixels15k.sh names them).
 set -euo pipefail
 OUT=${OUT:-/work/exp/kitchen}
 EPS=${EPS:-50}
@@ -23,6 +24,7 @@ if [ "$LANE" = dynamo ]; then
   R=$OUT/runs/${RUN:-dynamo_px_n01}
   args=(--data "$T" --preset kitchen --steps "$STEPS" --batch-size 64 --set segment_len=16 --set ckpt_every=100
         --no-progress --out "$R")
+  if [ -n "${SEED:-}" ]; then args+=(--set "seed=$SEED"); fi
   if [ ! -f "$R/encoder.safetensors" ]; then
     if [ -f "$R/ckpt/LATEST" ]; then dynamo pretrain "${args[@]}" --resume; else dynamo pretrain "${args[@]}"; fi
   fi
