@@ -6,6 +6,7 @@
 # default was chosen on, state-only there), the first 100 to pretrain and fit on, the last 10 held out for the
 # offline action error (the probes hold out the pretraining run's own 10 validation episodes of the 100). Rollouts: 3 evaluation seeds x 50.
 # LANE=random | dynamo (the two lanes side by side at one thread each). Each step is skipped when its output exists.
+# LANE=random INIT=1: random init with torch seed 1 (--encoder random:1), its own tag random_init1. EVAL_SEEDS="0": fewer seeds.
 # A longer pretraining is its own run and tag: STEPS=15500 RUN=dynamo_px_n01_15k TAG=dynamo15k (VARIANTS=" ": only
 # pretrain and probe, at OMP_NUM_THREADS=2; then one lane per variant at one thread). SEED=1 adds --set seed=1 to the
 # pretraining (its own run and tag: run_pixels15k.sh names them).
@@ -30,7 +31,7 @@ if [ "$LANE" = dynamo ]; then
   fi
   ENC=$R; TAG=${TAG:-dynamo}
 else
-  ENC=random; TAG=random
+  ENC=random${INIT:+:$INIT}; TAG=random${INIT:+_init$INIT}   # INIT=1: random init seed 1 (--encoder random:1)
 fi
 [ -f "$OUT/probe_px_$TAG.json" ] || dynamo probe --encoder "$ENC" --data "$T" --json | tail -1 > "$OUT/probe_px_$TAG.json"
 for v in $VARIANTS; do
@@ -40,7 +41,7 @@ for v in $VARIANTS; do
       "${extra[@]}" --out "$OUT/$P" --no-progress                 # the kitchen default
   [ -f "$OUT/offline_$P/report.json" ] || dynamo eval-offline --policy "$OUT/$P" --data "$D" --holdout 10 \
       --out "$OUT/offline_$P" --no-plots --no-progress
-  for s in 0 1 2; do
+  for s in ${EVAL_SEEDS:-0 1 2}; do
     [ -f "$OUT/eval_${P}_s$s.json" ] || dynamo eval --policy "$OUT/$P" --env kitchen --episodes "$EPS" --seed $s \
         --workers 1 --out "$OUT/eval_${P}_s$s.json" --no-progress
   done

@@ -9,8 +9,9 @@ def load(p):
     except Exception: return None
 print("| encoder, head | tasks, seeds 0 / 1 / 2 | mean ± std | 0/1/2/3/4 tasks, seed 0 | held-out ratio |")
 print("|---|---|---|---|---|")
-for tag in ("random", "dynamo", "dynamo_ps1", "dynamo15k"):   # dynamo_ps1: the second pretraining seed
-    # (run_pretrainseed.sh); dynamo15k: 15,500 pretraining steps (40 epochs), run_pixels.sh with STEPS=15500
+for tag in ("random", "random_init1", "dynamo", "dynamo_ps1", "dynamo15k", "dynamo15k_ps1"):   # dynamo_ps1: the second pretraining seed
+    # (run_pretrainseed.sh); dynamo15k: 15,500 pretraining steps (40 epochs), run_pixels.sh with STEPS=15500;
+    # dynamo15k_ps1: its second pretraining seed (SEED=1 run_pixels15k.sh); random_init1: --encoder random:1
     for v in ("plain", "proprio"):
         P = f"vqbet_px_{tag}_{v}"
         ev = [(load(f"{D}/eval_{P}_s{s}.json") or {}).get("summary") for s in range(3)]
@@ -25,7 +26,7 @@ for tag in ("random", "dynamo", "dynamo_ps1", "dynamo15k"):   # dynamo_ps1: the 
 print()
 print("| encoder | " + " | ".join(f"R² {g}" for g in G) + " | " + " | ".join(f"kNN ratio {g}" for g in G) + " | 1-NN action MSE / mean | embed_dir_std |")
 print("|---|" + "---|" * (2 * len(G) + 2))
-for tag in ("random", "dynamo", "dynamo_ps1", "dynamo15k", "random_split1", "dynamo_ps1_split1"):   # split1: probe --seed 1
+for tag in ("random", "random_init1", "dynamo", "dynamo_ps1", "dynamo15k", "dynamo15k_ps1", "random_split1", "dynamo_ps1_split1"):   # split1: probe --seed 1
     r = load(f"{D}/probe_px_{tag}.json")
     if not r: continue
     r2 = np.array(r["linear_r2"]); kr = np.array(r["knn_error_ratio"])
@@ -37,7 +38,7 @@ from collections import Counter
 names = ["kettle", "microwave", "slide cabinet", "hinge cabinet", "top burner", "bottom burner", "light switch"]
 print("| encoder, head | episodes | " + " | ".join(names) + " |")
 print("|---|---|" + "---|" * len(names))
-for tag in ("random", "dynamo", "dynamo_ps1", "dynamo15k"):
+for tag in ("random", "random_init1", "dynamo", "dynamo_ps1", "dynamo15k", "dynamo15k_ps1"):
     for v in ("plain", "proprio"):
         c = Counter(); n = 0
         for s in range(3):
