@@ -53,6 +53,39 @@ def test_temperature_zero_makes_vqbet_deterministic_and_is_reported(vqbet_dir):
     assert json.loads((vqbet_dir / "policy.json").read_text())["config"]["temperature"] == 1.0  # the folder is kept
 
 
+def test_start_temperature_holds_for_the_first_start_steps_of_each_episode(vqbet_dir):
+    """The first `start_steps` actions of an episode are chosen at `start_temperature`, the rest at `temperature`,
+    counted again from reset(); by default (None) the temperature is the same throughout."""
+    dep = load_policy(vqbet_dir, overrides={"temperature": 0.0, "start_temperature": 1.0, "start_steps": 4})
+    dep.action_horizon = 1                                   # one prediction per action: the step is each query's
+    seen = []
+    choose = dep.model.choose_codes
+    dep.model.choose_codes = lambda y, t, generator=None: seen.append(t) or choose(y, t, generator)
+    obs = np.zeros(5, np.float32)
+    for episode in range(2):
+        dep.reset()
+        for _ in range(7):
+            dep.act({"state": obs})
+    assert seen == [1.0] * 4 + [0.0] * 3 + [1.0] * 4 + [0.0] * 3
+    # the temperature decides the codes: argmax after the start is deterministic, the start samples
+    dep.model.choose_codes = choose
+    x = torch.randn(1, 2, 5, generator=torch.Generator().manual_seed(1))
+    dep.model.episode_step = 0
+    start = [dep.model.act_chunk(x)[0] for _ in range(12)]
+    dep.model.episode_step = 4
+    later = [dep.model.act_chunk(x)[0] for _ in range(12)]
+    assert any(not torch.equal(start[0], c) for c in start[1:])
+    assert all(torch.equal(later[0], c) for c in later[1:])
+    plain = load_policy(vqbet_dir, overrides={"temperature": 0.0})
+    assert plain.model.config.start_temperature is None
+    seen.clear()
+    plain.model.choose_codes = lambda y, t, generator=None: seen.append(t) or choose(y, t, generator)
+    plain.action_horizon = 1
+    for _ in range(3):
+        plain.act({"state": obs})
+    assert seen == [0.0] * 3
+
+
 def test_action_horizon_override_changes_how_often_the_policy_is_queried(vqbet_dir):
     calls = []
     for h in (3, 1):
@@ -75,6 +108,8 @@ def test_action_horizon_override_changes_how_often_the_policy_is_queried(vqbet_d
     ({"n_layer": 2}, ["--set n_layer", "not a run-time setting", "temperature"]),
     ({"temperature": "hot"}, ["temperature"]),
     ({"temperature": -1.0}, ["temperature"]),
+    ({"start_steps": -2}, ["start_steps"]),
+    ({"start_temperature": "warm"}, ["start_temperature"]),
     ({"action_horizon": 4}, ["action_horizon", "pred_horizon=3"]),
 ])
 def test_weights_fields_and_bad_values_are_refused(vqbet_dir, overrides, words):

@@ -102,6 +102,9 @@ class Policy(nn.Module):
 
     name = "base"
     config_class = PolicyConfig
+    # the actions taken so far in the current episode, set by the control loop (dynamo.policies.deploy) before each
+    # prediction; a policy whose inference changes over an episode reads it (VQ-BeT's start_temperature)
+    episode_step: int = 0
 
     def __init__(self, config: PolicyConfig):
         super().__init__()

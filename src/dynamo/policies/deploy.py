@@ -154,6 +154,7 @@ class ActionQueue:
         self._hist: deque = deque(maxlen=self.obs_horizon)
         self._queue: deque = deque()
         self._chunks: deque = deque()  # temporal ensembling: the chunks predicted at the last p steps, oldest first
+        self.steps = 0                 # actions returned in this episode
 
     def next_action(self, obs, predict: Callable[[list], np.ndarray]) -> np.ndarray:
         """Append ``obs`` to the history; when the queue is empty, queue the first ``action_horizon`` actions of
@@ -164,10 +165,13 @@ class ActionQueue:
         else:
             self._hist.append(obs)
         if self.ensemble_k is not None:
-            return self.ensembled(predict(list(self._hist)))
-        if not self._queue:
-            self._queue.extend(predict(list(self._hist))[: self.action_horizon])
-        return np.asarray(self._queue.popleft(), dtype=np.float32)
+            action = self.ensembled(predict(list(self._hist)))
+        else:
+            if not self._queue:
+                self._queue.extend(predict(list(self._hist))[: self.action_horizon])
+            action = np.asarray(self._queue.popleft(), dtype=np.float32)
+        self.steps += 1
+        return action
 
     def ensembled(self, chunk: np.ndarray) -> np.ndarray:
         """Temporal ensembling (ACT, Zhao et al. 2023; BAKU): the chunk (p, da) predicted now joins those of the
@@ -254,6 +258,7 @@ class DeployedPolicy(ActionQueue):
 
     def _predict(self, hist: list[torch.Tensor]) -> np.ndarray:
         x = torch.stack(hist)[None].to(self.device)                            # (1, h, D)
+        self.model.episode_step = self.steps                                   # the actions taken before this one
         goal = self.goal.to(self.device) if self.goal is not None else None
         if self.model.task_conditioned:
             if self.task is None:

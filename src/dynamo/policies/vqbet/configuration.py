@@ -33,15 +33,21 @@ class VQBeTConfig(PolicyConfig):
     sequential_codes: bool = False    # later layers' code head is told the primary code (VQ-BeT's sequentially_select)
     offset_weight: float = 100.0      # L1 offset loss on normalised actions
     temperature: float = 1.0          # code sampling temperature at inference (0: argmax)
+    # the first `start_steps` actions of an episode choose their codes at `start_temperature` instead (None: the
+    # `temperature` throughout): a fork at the episode's start (the kitchen's first task) sampled from the code head's
+    # own distribution, the rest of the episode near-argmax
+    start_temperature: float | None = None
+    start_steps: int = 0
     # Table 11, Push-T
     batch_size: int = 512
     lr: float = 5.5e-5
     weight_decay: float = 2e-4
-    RUNTIME = PolicyConfig.RUNTIME + ("temperature",)
+    RUNTIME = PolicyConfig.RUNTIME + ("temperature", "start_temperature", "start_steps")
     RULES = {"vq_groups": ">= 1", "vq_codes": ">= 1", "vq_dim": ">= 1", "vq_hidden": ">= 1", "vq_decay": "[0, 1)",
              "vqvae_steps": ">= 1", "vqvae_lr": "> 0", "n_layer": ">= 1", "n_head": ">= 1", "n_embd": ">= 1",
              "dropout": "[0, 1)", "focal_gamma": ">= 0", "primary_code_weight": ">= 0",
-             "secondary_code_weight": ">= 0", "offset_weight": ">= 0", "temperature": ">= 0"}
+             "secondary_code_weight": ">= 0", "offset_weight": ">= 0", "temperature": ">= 0",
+             "start_temperature": ">= 0", "start_steps": ">= 0"}
 
     def validate(self) -> None:
         """The base rules, and the GPT's width: n_embd a multiple of n_head."""

@@ -159,8 +159,16 @@ class VQBeTPolicy(Policy):
 
     def predict_chunk(self, obs, goal):
         y = self._trunk(obs, goal)[:, -1]                                 # (B, E) the last position
-        codes = self.choose_codes(y, self.config.temperature)             # (B, G)
+        codes = self.choose_codes(y, self.code_temperature())             # (B, G)
         return self.vqvae.decode(codes) + offsets_at(self._offsets(y), codes)
+
+    def code_temperature(self) -> float:
+        """``start_temperature`` for the episode's first ``start_steps`` actions (``episode_step``, set by the
+        control loop), else ``temperature``."""
+        c = self.config
+        if c.start_temperature is not None and self.episode_step < c.start_steps:
+            return float(c.start_temperature)
+        return float(c.temperature)
 
     def choose_codes(self, y, temperature: float, generator=None):       # (B, E) -> codes (B, G)
         """Sample each layer's code at ``temperature`` (argmax at 0); with ``sequential_codes``, c_1 first and the
