@@ -86,6 +86,54 @@ def test_start_temperature_holds_for_the_first_start_steps_of_each_episode(vqbet
     assert seen == [0.0] * 3
 
 
+class LoggedPolicy:
+    """A policy factory (picklable, for spawned workers): the policy folder loaded, each (state, action) it takes
+    appended to a file of its process under ``log``."""
+
+    def __init__(self, path, log):
+        self.path, self.log = str(path), str(log)
+
+    def __call__(self):
+        import os
+        from pathlib import Path
+
+        dep = load_policy(self.path)
+        act, log = dep.act, Path(self.log) / f"{os.getpid()}.txt"
+
+        def logged(obs, *a, **k):
+            action = act(obs, *a, **k)
+            with open(log, "a") as f:
+                f.write(f"{np.round(obs['state'], 5).tolist()} {np.round(action, 5).tolist()}\n")
+            return action
+
+        dep.act = logged
+        return dep
+
+
+def test_an_evaluation_of_a_sampling_policy_repeats_whatever_the_workers(vqbet_dir, tmp_path):
+    """torch is seeded with each episode's seed: evaluations of VQ-BeT at temperature 1 (codes sampled every chunk)
+    take the same actions in the same states, in one worker or two; another evaluation seed takes others."""
+    from dynamo.eval.rollout import evaluate
+
+    def run(name, workers, seed=0):
+        (tmp_path / name).mkdir()
+        evaluate("pusht", LoggedPolicy(vqbet_dir, tmp_path / name), 2, seed=seed, workers=workers, image_size=16,
+                 max_steps=15, progress=False)
+        return sorted(line for f in (tmp_path / name).glob("*.txt") for line in f.read_text().splitlines())
+
+    first = run("a", 1)
+    assert len(first) == 30
+    assert run("b", 1) == first and run("c", 2) == first
+    # without the seeding the draws differ: one episode's states, acted on twice from different generator states
+    dep = load_policy(vqbet_dir)
+    x = torch.randn(1, 2, 5, generator=torch.Generator().manual_seed(1))
+    draws = []
+    for s in (0, 0, 1):
+        torch.manual_seed(s)
+        draws.append(torch.cat([dep.model.act_chunk(x)[0] for _ in range(8)]))
+    assert torch.equal(draws[0], draws[1]) and not torch.equal(draws[0], draws[2])
+
+
 def test_action_horizon_override_changes_how_often_the_policy_is_queried(vqbet_dir):
     calls = []
     for h in (3, 1):

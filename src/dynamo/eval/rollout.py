@@ -11,7 +11,9 @@ demonstrations), without a terminal frame; a video shows the T + 1 observations,
 
 Seeds: episode i of an evaluation with seed S runs env seed ``EVAL_SEED_BASE + S * SEED_STRIDE + i``
 (10**9 + ...), disjoint from the collector's training seeds ``K * SEED_STRIDE + i`` (see dynamo.envs.collect).
-Before each episode the env's action space is seeded with the episode seed (random policies use it).
+Before each episode the env's action space is seeded with the episode seed (random policies use it), and so is
+torch's random generator (``torch.manual_seed(seed)``: VQ-BeT's sampled codes, a diffusion policy's noise), so an
+evaluation repeats exactly, whatever the number of workers.
 
 Goals. A goal-conditioned policy (its config's ``goal_conditioned``; it has ``set_goal(obs)``) is evaluated on an
 env whose module gives goal observations: before episode i, ``goal_observation(env, seed)`` returns the last
@@ -41,6 +43,7 @@ max_coverage_mean, success_rate, episodes).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import sys
@@ -131,8 +134,12 @@ def _run_indexed(job: tuple[int, int, bool]) -> dict:
         task, options = _task_for_episode(w, i, seed)
         w["policy"].set_task(task)
         goal["task"] = task
-    run = run_episode(w["env"], w["policy"], seed, w["max_steps"], record=record,  # no terminal frame: evaluation
-                      options=options)
+    torch = sys.modules.get("torch")
+    with torch.random.fork_rng(devices=[]) if torch else contextlib.nullcontext():   # the caller's CPU generator kept
+        if torch:
+            torch.manual_seed(int(seed))                              # a sampling policy's draws: this episode's own
+        run = run_episode(w["env"], w["policy"], seed, w["max_steps"], record=record,  # no terminal frame: evaluation
+                          options=options)
     ep = {"index": i, "seed": int(seed), "steps": len(run["infos"]), **envs.episode_metrics(w["env_name"], run["infos"]),
           **goal, "seconds": round(time.perf_counter() - t0, 3)}
     if record:
