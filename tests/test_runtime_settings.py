@@ -134,6 +134,31 @@ def test_an_evaluation_of_a_sampling_policy_repeats_whatever_the_workers(vqbet_d
     assert torch.equal(draws[0], draws[1]) and not torch.equal(draws[0], draws[2])
 
 
+def test_an_offline_replay_of_a_sampling_policy_repeats(vqbet_dir):
+    """eval-offline's replay seeds torch with the episode index: VQ-BeT at temperature 1 predicts the same actions on
+    every replay of an episode, other ones on another episode's seed, and the caller's generator is left as it was."""
+    from dynamo.eval.offline import replay_episode
+
+    rng = np.random.default_rng(0)
+    ep = {"frames": np.zeros((20, 1, 8, 8, 3), np.uint8), "state": rng.normal(size=(20, 5)).astype(np.float32),
+          "action": rng.normal(size=(20, 2)).astype(np.float32)}
+
+    class Store:
+        attrs, views = {}, ["img"]
+
+        def episode(self, e):
+            return ep
+
+    dep = load_policy(vqbet_dir)
+    torch.manual_seed(7)
+    before = torch.rand(3)
+    torch.manual_seed(7)
+    a = replay_episode(dep, Store(), 3)[0]
+    assert torch.equal(torch.rand(3), before)                    # the caller's generator: untouched by the replay
+    assert np.array_equal(replay_episode(dep, Store(), 3)[0], a)
+    assert not np.array_equal(replay_episode(dep, Store(), 4)[0], a)    # the same frames, another episode's draws
+
+
 def test_action_horizon_override_changes_how_often_the_policy_is_queried(vqbet_dir):
     calls = []
     for h in (3, 1):

@@ -37,6 +37,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from dynamo.errors import DynamoError
 
@@ -148,7 +149,8 @@ def episode_task_name(store, e: int) -> str | None:
 
 
 def replay_episode(policy, store, e: int, replan: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Episode ``e`` of ``store`` through ``policy`` (reset first): (predicted (T, da), recorded (T, da)).
+    """Episode ``e`` of ``store`` through ``policy`` (reset first): (predicted (T, da), recorded (T, da)). torch is
+    seeded with ``e`` for the replay, so a sampling policy's (VQ-BeT's codes) report repeats.
 
     Cameras are matched by name when the policy was trained on a subset of the store's cameras (or another order).
     A task-conditioned policy is given the episode's task by name (a store without tasks cannot be replayed).
@@ -172,7 +174,9 @@ def replay_episode(policy, store, e: int, replan: bool = False) -> tuple[np.ndar
                 raise DynamoError(f"{store.path}: the policy is task-conditioned but the store has no tasks "
                                   "(meta/episode_tasks) to give it")
             policy.set_task(task)
-        pred = np.stack([policy.act(obs(t), None if state is None else state[t]) for t in range(len(frames))])
+        with torch.random.fork_rng(devices=[]):                        # the caller's CPU generator kept
+            torch.manual_seed(int(e))                                   # a sampling policy's draws repeat per episode
+            pred = np.stack([policy.act(obs(t), None if state is None else state[t]) for t in range(len(frames))])
     finally:
         policy.action_horizon = saved
     return pred.astype(np.float32), np.asarray(true, np.float32)
