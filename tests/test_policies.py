@@ -276,7 +276,11 @@ def test_vqbet_cpu_defaults_per_env_are_the_calibrated_rows():
     assert (paper.n_layer, paper.n_embd, paper.temperature, paper.steps) == (6, 120, 1.0, None)
     assert POLICY_PRESET["blockpush"] == "blockpush" and PAPER_POLICY_PRESET["blockpush"] == "blockpush-paper"
     kit = make_policy_config("vqbet", "kitchen")                            # docs/results/kitchen-vqbet-cpu
-    assert (kit.steps, kit.n_layer, kit.n_embd, kit.batch_size, kit.lr, kit.temperature) == (6000, 3, 96, 128, 5e-4, 0.1)
+    assert (kit.steps, kit.epochs, kit.n_layer, kit.n_embd, kit.batch_size, kit.lr, kit.temperature) == \
+        (None, 28, 3, 96, 128, 5e-4, 0.1)
+    # 28 passes over the windows: ~6,000 prior steps on the 100 demos of docs/results, ~34,000 on the paper's 566
+    assert (kit.total_steps(27750), kit.total_steps(156039)) == (6076, 34160)
+    assert make_policy_config("vqbet", "kitchen", steps=6000).total_steps(156039) == 6000     # --steps still wins
     assert (kit.obs_horizon, kit.pred_horizon, kit.action_horizon, kit.input_noise) == (10, 1, 1, 0.05)
     kp = make_policy_config("vqbet", "kitchen-paper")                        # Table 11's kitchen row
     assert (kp.batch_size, kp.lr, kp.obs_horizon, kp.n_layer, kp.temperature) == (2048, 5.5e-5, 10, 6, 1.0)

@@ -44,7 +44,7 @@ run() {  # the command of one job, as in run_pixels.sh
     probe) dynamo probe --encoder "$R" --data "$T" --json | tail -1 > "$OUT/probe_px_dynamo.json.partial" \
              && mv "$OUT/probe_px_dynamo.json.partial" "$OUT/probe_px_dynamo.json" ;;
     head)  local extra=(); [ "$v" = proprio ] && extra=(--proprio 9)
-           dynamo train-policy --data "$T" --encoder "$(enc "$t")" --policy vqbet --env kitchen "${extra[@]}" \
+           dynamo train-policy --data "$T" --encoder "$(enc "$t")" --policy vqbet --env kitchen --steps 6000 "${extra[@]}" \
              --out "$(pol "$t" "$v")" --no-progress ;;
     off)   dynamo eval-offline --policy "$(pol "$t" "$v")" --data "$D" --holdout 10 \
              --out "$OUT/offline_vqbet_px_${t}_$v" --no-plots --no-progress ;;

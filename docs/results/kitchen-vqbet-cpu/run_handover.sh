@@ -11,7 +11,7 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 D=$OUT/data100s_n01_h3; P=vqbet_state_h3
 [ -d "$D" ] || dynamo collect kitchen --episodes 100 --image-size 64 --seed 0 --state-only --set action_noise=0.1 \
     --set handover=3 --workers 1 --out "$D"
-[ -f "$OUT/$P/policy.json" ] || dynamo train-policy --data "$D" --encoder state --policy vqbet --env kitchen \
+[ -f "$OUT/$P/policy.json" ] || dynamo train-policy --data "$D" --encoder state --policy vqbet --env kitchen --steps 6000 \
     --out "$OUT/$P" --no-progress
 for s in 0 1 2; do
   [ -f "$OUT/eval_${P}_s$s.json" ] || dynamo eval --policy "$OUT/$P" --env kitchen --episodes "$EPS" --seed $s \

@@ -9,7 +9,7 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 T=$OUT/px100_n01
 ENC=random; [ "$LANE" = dynamo ] && ENC=$OUT/runs/dynamo_px_n01
 P=$OUT/vqbet_px_${LANE}_proprio_hs1
-[ -f "$P/policy.json" ] || dynamo train-policy --data "$T" --encoder "$ENC" --policy vqbet --env kitchen --proprio 9 \
+[ -f "$P/policy.json" ] || dynamo train-policy --data "$T" --encoder "$ENC" --policy vqbet --env kitchen --steps 6000 --proprio 9 \
     --seed 1 --out "$P" --no-progress
 [ -f "$OUT/eval_vqbet_px_${LANE}_proprio_hs1_s0.json" ] || dynamo eval --policy "$P" --env kitchen --episodes 50 \
     --seed 0 --workers 1 --out "$OUT/eval_vqbet_px_${LANE}_proprio_hs1_s0.json" --no-progress

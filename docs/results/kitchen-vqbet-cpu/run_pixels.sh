@@ -37,7 +37,7 @@ fi
 for v in $VARIANTS; do
   P=vqbet_px_${TAG}_$v
   extra=(); [ "$v" = proprio ] && extra=(--proprio 9)
-  [ -f "$OUT/$P/policy.json" ] || dynamo train-policy --data "$T" --encoder "$ENC" --policy vqbet --env kitchen \
+  [ -f "$OUT/$P/policy.json" ] || dynamo train-policy --data "$T" --encoder "$ENC" --policy vqbet --env kitchen --steps 6000 \
       "${extra[@]}" --out "$OUT/$P" --no-progress                 # the kitchen default
   [ -f "$OUT/offline_$P/report.json" ] || dynamo eval-offline --policy "$OUT/$P" --data "$D" --holdout 10 \
       --out "$OUT/offline_$P" --no-plots --no-progress

@@ -16,7 +16,7 @@ if [ ! -f "$R/encoder.safetensors" ]; then
 fi
 [ -f "$OUT/probe_px_dynamo_ps1.json" ] || dynamo probe --encoder "$R" --data "$T" --json | tail -1 > "$OUT/probe_px_dynamo_ps1.json"
 P=vqbet_px_dynamo_ps1_proprio
-[ -f "$OUT/$P/policy.json" ] || dynamo train-policy --data "$T" --encoder "$R" --policy vqbet --env kitchen --proprio 9 \
+[ -f "$OUT/$P/policy.json" ] || dynamo train-policy --data "$T" --encoder "$R" --policy vqbet --env kitchen --steps 6000 --proprio 9 \
     --out "$OUT/$P" --no-progress
 [ -f "$OUT/offline_$P/report.json" ] || dynamo eval-offline --policy "$OUT/$P" --data "$D" --holdout 10 \
     --out "$OUT/offline_$P" --no-plots --no-progress

@@ -87,5 +87,10 @@ PRESETS["blockpush"] = dict(PRESETS["pusht-state"], obs_horizon=3, pred_horizon=
 # the arm commanded its gravity feed-forward alone) -- 1.46 tasks at eval seed 0; temperature 0.1 2.20 (0.05: 1.86,
 # 0.2: 2.18, 0.3: 1.74, 1: 0.56), chosen there; 2.20 / 2.14 / 1.80 over eval seeds 0-2 (2.05 +- 0.22; argmax
 # 1.54 +- 0.09; 13 min of training). The paper's row is "kitchen-paper".
-PRESETS["kitchen"] = dict(PRESETS["pusht-state"], obs_horizon=10, pred_horizon=1, action_horizon=1, steps=6000,
+# The budget is 28 passes over the training windows (epochs; `--steps N` still wins), not a step count: on the 100
+# demos 6,000 steps (27.7 passes) is the peak (3k 1.58, 24k 1.25), on the paper's 566 demos 6,000 steps (5 passes)
+# give 1.69 +- 0.10 and 34,000 (27.9 passes) 3.06 / 3.30 / 3.42 (3.26 +- 0.18; held-out action error 0.117 against
+# the 100-demo head's 0.180). 28 epochs are 6,076 steps on the 100 demos, 34,160 on the 566; kitchen policies trained
+# before 2026-12-25 ran at steps=6000 (their policy.json says so; `--steps 6000` retrains them exactly).
+PRESETS["kitchen"] = dict(PRESETS["pusht-state"], obs_horizon=10, pred_horizon=1, action_horizon=1, epochs=28,
                           temperature=0.1)
