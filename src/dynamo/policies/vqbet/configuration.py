@@ -81,7 +81,7 @@ PRESETS["pusht"] = dict(PRESETS["pusht-state"], steps=24000)
 # Codes at temperature 0.1 (chosen on the kitchen's state row, below): 1.08 / 1.00 / 1.00 (1.03 +- 0.05).
 PRESETS["blockpush"] = dict(PRESETS["pusht-state"], obs_horizon=3, pred_horizon=1, action_horizon=1, steps=24000,
                             temperature=0.1)
-# Franka Kitchen: the CPU GPT with Table 11's windows (10 observations, one action a step), 6k prior steps, codes at
+# Franka Kitchen: the CPU GPT with Table 11's windows (10 observations, one action a step), 28 epochs, codes at
 # temperature 0.1. 100 demos with perturbed execution (collect --set action_noise=0.1), state, 50 rollouts: argmax
 # codes stand still where the expert hands one move over to the next (the code head split between "hold" and "go",
 # the arm commanded its gravity feed-forward alone) -- 1.46 tasks at eval seed 0; temperature 0.1 2.20 (0.05: 1.86,
