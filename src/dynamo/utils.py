@@ -11,6 +11,7 @@ import os
 import random
 import shutil
 import signal
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Callable
@@ -149,6 +150,19 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % (2**32))
     torch.manual_seed(seed)
+
+
+@contextlib.contextmanager
+def seeded_torch(seed: int):
+    """Run the block with torch's CPU generator seeded with ``seed``, the caller's generator state restored after
+    (a sampling policy's draws then depend on the episode alone); nothing when torch was never imported."""
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        yield
 
 
 def default_device() -> str:

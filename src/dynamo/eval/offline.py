@@ -37,9 +37,9 @@ import math
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from dynamo.errors import DynamoError
+from dynamo.utils import seeded_torch
 
 REPORT = "report.json"
 
@@ -174,8 +174,7 @@ def replay_episode(policy, store, e: int, replan: bool = False) -> tuple[np.ndar
                 raise DynamoError(f"{store.path}: the policy is task-conditioned but the store has no tasks "
                                   "(meta/episode_tasks) to give it")
             policy.set_task(task)
-        with torch.random.fork_rng(devices=[]):                        # the caller's CPU generator kept
-            torch.manual_seed(int(e))                                   # a sampling policy's draws repeat per episode
+        with seeded_torch(e):                                           # a sampling policy's draws repeat per episode
             pred = np.stack([policy.act(obs(t), None if state is None else state[t]) for t in range(len(frames))])
     finally:
         policy.action_horizon = saved

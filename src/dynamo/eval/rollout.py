@@ -43,7 +43,6 @@ max_coverage_mean, success_rate, episodes).
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import os
 import sys
@@ -58,7 +57,7 @@ from dynamo.envs import base as envs
 from dynamo.envs.collect import EVAL_SEED_BASE, SEED_STRIDE
 from dynamo.envs.episode import run_episode
 from dynamo.errors import DynamoError
-from dynamo.utils import worker_pool, write_json
+from dynamo.utils import seeded_torch, worker_pool, write_json
 
 
 def eval_seed(seed: int, i: int) -> int:
@@ -134,10 +133,7 @@ def _run_indexed(job: tuple[int, int, bool]) -> dict:
         task, options = _task_for_episode(w, i, seed)
         w["policy"].set_task(task)
         goal["task"] = task
-    torch = sys.modules.get("torch")
-    with torch.random.fork_rng(devices=[]) if torch else contextlib.nullcontext():   # the caller's CPU generator kept
-        if torch:
-            torch.manual_seed(int(seed))                              # a sampling policy's draws: this episode's own
+    with seeded_torch(seed):                                          # a sampling policy's draws: this episode's own
         run = run_episode(w["env"], w["policy"], seed, w["max_steps"], record=record,  # no terminal frame: evaluation
                           options=options)
     ep = {"index": i, "seed": int(seed), "steps": len(run["infos"]), **envs.episode_metrics(w["env_name"], run["infos"]),
